@@ -33,6 +33,7 @@ from typing import Any
 import can
 import cantools
 
+from hil import fastcodec
 from hil.e2e import E2EScheme, _table, crc8
 from hil.errors import HilError
 
@@ -170,103 +171,17 @@ class _Field:
         return (self.mask << self.shift).to_bytes(self.nbytes, self.order)
 
 
-class _FastPack:
-    """Shift-and-mask encoding for a message of little-endian integer signals only.
-
-    Opt-in (`Codec(fast=True)`), and only where it can mirror cantools exactly: the same
-    conversion objects do the scaling (`numeric_scaled_to_raw` / `raw_to_scaled`), the same
-    strict range check (DBC min/max with cantools' tolerance of 1e-6 * scale, values in the
-    value table exempt) is applied, and raw values that do not fit their bits are refused.
-    Tests check it byte for byte against cantools for every message of the protocol.
-    """
-
-    __slots__ = ("nbytes", "sigs", "name")
-
-    @staticmethod
-    def usable(message: Any) -> bool:
-        if message.is_container or message.is_multiplexed() or message.length > 64:
-            return False
-        return all(s.byte_order == "little_endian" and not s.is_float and s.length <= 64 for s in message.signals)
-
-    def __init__(self, message: Any) -> None:
-        self.name = message.name
-        self.nbytes = message.length
-        self.sigs = []
-        for s in message.signals:
-            conv = s.conversion
-            choices = conv.choices or {}
-            by_name = {str(v): int(k) for k, v in choices.items()}
-            lo_raw, hi_raw = ((-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1))
-            tol = abs(conv.scale) * 1e-6
-            self.sigs.append((
-                s.name, s.start, (1 << s.length) - 1, s.is_signed, 1 << (s.length - 1), 1 << s.length,
-                conv, frozenset(int(k) for k in choices), by_name,
-                None if s.minimum is None else s.minimum - tol, None if s.maximum is None else s.maximum + tol,
-                s.minimum, s.maximum, lo_raw, hi_raw,
-            ))
-
-    def encode(self, values: dict[str, Any]) -> bytes:
-        v = 0
-        for (name, shift, mask, signed, _sb, _full, conv, raws, by_name, lo, hi, mn, mx, lo_raw, hi_raw) in self.sigs:
-            x = values[name]
-            if isinstance(x, str):
-                raw = by_name.get(x)
-                if raw is None:
-                    raise CodecError(f'{self.name}: invalid value specified for signal "{name}": "{x}"')
-            else:
-                raw = conv.numeric_scaled_to_raw(x)
-                if raw not in raws:
-                    if lo is not None and x < lo:
-                        raise CodecError(f'{self.name}: expected signal "{name}" value greater than or equal to {mn}, but got {x}.')
-                    if hi is not None and x > hi:
-                        raise CodecError(f'{self.name}: expected signal "{name}" value smaller than or equal to {mx}, but got {x}.')
-            if not lo_raw <= raw <= hi_raw:
-                raise CodecError(f'{self.name}: signal "{name}" raw value {raw} does not fit its bits')
-            v |= (raw & mask) << shift
-        return v.to_bytes(self.nbytes, "little")
-
-
-class _FastUnpack:
-    """Shift-and-mask decoding for the messages `_FastPack` handles, mirroring cantools'
-    `decode(..., decode_choices=False)`: the same conversion objects turn raw into physical values
-    (`raw_to_scaled`), so the values are the same objects cantools would return (tested for every
-    message of the protocol on random payloads). Used by `Receiver` when the codec is `fast`.
-    """
-
-    __slots__ = ("sigs", "nbytes")
-
-    def __init__(self, message: Any) -> None:
-        self.nbytes = message.length
-        self.sigs = tuple(
-            (s.name, s.start, (1 << s.length) - 1, s.is_signed, 1 << (s.length - 1), 1 << s.length,
-             s.conversion.raw_to_scaled)
-            for s in message.signals
-        )
-
-    def decode(self, data: bytes) -> dict[str, Any]:
-        v = int.from_bytes(data, "little")
-        out = {}
-        for name, shift, mask, signed, sign_bit, full, to_scaled in self.sigs:
-            raw = (v >> shift) & mask
-            if signed and raw & sign_bit:
-                raw -= full
-            out[name] = to_scaled(raw, False)
-        return out
-
-
 class _Msg:
     """Everything the codec precomputes for one message."""
 
     __slots__ = (
         "message", "name", "frame_id", "extended", "length", "cycle", "scheme", "signal_names",
-        "counter", "crc", "covered", "zero_masks", "limits", "choices", "runs", "static_did", "table", "fast",
-        "unpack",
+        "counter", "crc", "covered", "zero_masks", "limits", "choices", "runs", "static_did", "table",
+        "encode_fast", "check_fast",
     )
 
     def __init__(self, message: Any, scheme: E2EScheme | None, fast: bool = False) -> None:
         self.message = message
-        self.fast = _FastPack(message) if fast and _FastPack.usable(message) else None
-        self.unpack = _FastUnpack(message) if self.fast is not None else None
         self.name = message.name
         self.frame_id = message.frame_id
         self.extended = bool(message.is_extended_frame)
@@ -323,6 +238,9 @@ class _Msg:
                 self.static_did = scheme.data_id_bytes(0)
             if scheme.checksum is None and not scheme.crc_reflect_in and not scheme.crc_reflect_out:
                 self.table = _table(scheme.crc_poly & 0xFF)
+        # `fast`: straight-line functions generated from the layout (hil.fastcodec), None if not plain
+        self.encode_fast = fastcodec.encoder(self) if fast else None
+        self.check_fast = fastcodec.checker(self) if fast else None
 
     def crc_of(self, data: bytes, counter: int) -> int:
         """The CRC a frame with this payload and counter must carry (the CRC field ignored)."""
@@ -367,11 +285,10 @@ class Codec:
     message name an `E2EScheme` or None (unprotected), overriding what the DBC declares;
     `dbc_schemes=False` ignores the DBC's E2E attributes altogether.
 
-    `fast=True`: messages made only of little-endian integer signals (all of ours) are packed
-    by shifts instead of cantools' generic encoder, with cantools' own conversions and strict
-    range check (see `_FastPack`): about 2.5x cheaper per frame, the same bytes (tested).
-    Default False: cantools `encode(strict=True)` for every frame. Decoding is always cantools
-    (its compiled unpacker is as fast as anything written here).
+    `fast=True`: messages made only of little-endian integer signals (all of ours) are encoded
+    and checked by functions generated from their layout (`hil.fastcodec`), the same bytes and
+    values as cantools (tested); anything unusual (out of range, NaN, a choice name, a missing
+    signal) takes the general cantools path. Default False: cantools for every frame.
     """
 
     def __init__(
@@ -476,8 +393,19 @@ class Codec:
         `clamp=True`: then they are limited to the DBC range and counted in `self.clamped`
         (for nodes that must never stop). The counter advances only when a frame is produced.
         """
-        info = self._info(name)
+        info = self._by_name.get(name)
+        if info is None:
+            info = self._info(name)  # raises the one-line error
         scheme = info.scheme
+        fast = info.encode_fast
+        if fast is not None:
+            counter = self._tx_counter[name] if info.counter is not None else 0
+            data = fast(signals, counter)
+            if data is not None:  # a plain frame: exactly what the general path below gives
+                if info.counter is not None:
+                    self._tx_counter[name] = (counter + 1) % scheme.counter_modulo
+                return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=data,
+                                   dlc=info.length, timestamp=timestamp)
         values = dict(signals)
         counter = 0
         if scheme is not None:
@@ -498,12 +426,7 @@ class Codec:
         if clamp:
             values = self.clamp(name, values)
         try:
-            if info.fast is not None:
-                data = info.fast.encode(values)
-            else:
-                data = info.message.encode(values, strict=True, padding=False)
-        except CodecError:
-            raise
+            data = info.message.encode(values, strict=True, padding=False)
         except (cantools.database.EncodeError, ValueError, TypeError, KeyError, OverflowError) as exc:
             raise CodecError(f"{name}: {' '.join(str(exc).split())}") from None
         if info.crc is not None:
@@ -638,6 +561,7 @@ class Receiver:
         if max_consecutive_errors < 1:
             raise ValueError("max_consecutive_errors must be >= 1")
         self.codec = codec
+        self._by_id = codec._by_id
         self.max_consecutive_errors = max_consecutive_errors
         self.stale_multiple = stale_multiple
         self.recover_frames = max(1, recover_frames)
@@ -662,7 +586,7 @@ class Receiver:
 
     def check(self, frame: can.Message, now: float) -> tuple[FrameStatus, Decoded | None]:
         """Like `feed`, but says why; a rejected but decodable frame also gets its values."""
-        info = self.codec._by_id.get((frame.arbitration_id, bool(frame.is_extended_id)))
+        info = self._by_id.get((frame.arbitration_id, bool(frame.is_extended_id)))
         if info is None:
             if frame.is_error_frame or frame.is_remote_frame:
                 self.stats.ignored += 1
@@ -676,29 +600,36 @@ class Receiver:
             return FrameStatus.IGNORED, None
         st = rx.stats
         st.received += 1
-        data = bytes(frame.data)
+        data = frame.data
         if len(data) != info.length:
             st.length_errors += 1
             rx.corrupt += 1
             self._error(rx)
             return FrameStatus.LENGTH, None
-        try:
-            signals = info.unpack.decode(data) if info.unpack is not None else info.message.decode(data, decode_choices=False)
-        except Exception:
-            st.decode_errors += 1
-            rx.corrupt += 1
-            self._error(rx)
-            return FrameStatus.DECODE, None
-        counter = info.counter.get(data) if info.counter is not None else None
+        fast = info.check_fast
+        if fast is not None:  # integer arithmetic only: cannot fail on a payload of the right length
+            signals, counter, crc_ok = fast(data)
+        else:
+            data = bytes(data)
+            try:
+                signals = info.message.decode(data, decode_choices=False)
+            except Exception:
+                st.decode_errors += 1
+                rx.corrupt += 1
+                self._error(rx)
+                return FrameStatus.DECODE, None
+            counter = info.counter.get(data) if info.counter is not None else None
+            crc_ok = info.crc is None or info.crc.get(data) == info.crc_of(data, counter or 0)
         decoded = Decoded(info.name, signals, now, counter)
-        if info.crc is not None and info.crc.get(data) != info.crc_of(data, counter or 0):
+        if not crc_ok:
             st.crc_errors += 1
             rx.corrupt += 1
             self._error(rx)
             return FrameStatus.CRC, decoded
         if counter is not None:
             last = rx.last_counter
-            if last is not None and not self._is_stale(info.name, rx, now):
+            timeout = self._timeout[info.name]
+            if last is not None and (timeout is None or now - rx.last_time <= timeout):  # not stale
                 scheme = info.scheme
                 delta = (counter - last) % scheme.counter_modulo
                 if delta == 0:
@@ -711,7 +642,9 @@ class Receiver:
                     rx.last_counter = counter  # resynchronise (a restarted sender costs one frame)
                     self._error(rx)
                     return FrameStatus.SEQUENCE, decoded
-                st.lost += max(0, delta - 1 - rx.corrupt)
+                gap = delta - 1 - rx.corrupt
+                if gap > 0:
+                    st.lost += gap
             rx.last_counter = counter
         rx.corrupt = 0
         st.accepted += 1

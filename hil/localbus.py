@@ -28,6 +28,7 @@ from can import BusABC, Message
 
 _channels: dict[str, list["LocalBus"]] = {}
 _lock = threading.Lock()
+_version = [0]  # bumped when a bus opens, closes or sets filters: the senders' routes are rebuilt
 
 
 class LocalBus(BusABC):
@@ -40,15 +41,20 @@ class LocalBus(BusABC):
         self._event = threading.Event()
         self._waiting = False  # a receiver blocks in recv(): only then does send() signal it
         self._masks: list[tuple[int, int, bool | None]] | None = None
+        self._routes: dict[tuple, tuple] = {}
+        self._routes_version = -1
         super().__init__(channel=channel, can_filters=None, **kwargs)
         self.set_filters(can_filters)
         with _lock:
             _channels.setdefault(self.channel_id, []).append(self)
             self._peers = _channels[self.channel_id]
+            _version[0] += 1
         self._open = True
 
     # -- filters applied at delivery ---------------------------------------------------------
     def _apply_filters(self, filters) -> None:
+        with _lock:
+            _version[0] += 1
         self._ids: frozenset | None = None
         if not filters:
             self._masks = None
@@ -85,13 +91,26 @@ class LocalBus(BusABC):
                           is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
                           error_state_indicator=msg.error_state_indicator)
         msg.channel = self.channel_id
-        for peer in self._peers:
-            if peer is self and not self.receive_own_messages:
-                continue
-            if peer._masks is None or peer._accepts(msg):
-                peer._queue.append(msg)
-                if peer._waiting:  # append first, then look: a receiver that is about to wait
-                    peer._event.set()  # set _waiting before it looked at the queue
+        key = (msg.arbitration_id, msg.is_extended_id, msg.is_error_frame)
+        route = self._routes.get(key) if self._routes_version == _version[0] else None
+        if route is None:
+            route = self._route(msg, key)
+        for peer in route:
+            peer._queue.append(msg)
+            if peer._waiting:  # append first, then look: a receiver that is about to wait
+                peer._event.set()  # set _waiting before it looked at the queue
+
+    def _route(self, msg: Message, key: tuple) -> tuple:
+        """The receivers of frames like `msg` (same ID and kind), cached until any bus on any
+        channel opens, closes or changes its filters."""
+        if self._routes_version != _version[0]:
+            self._routes = {}
+            self._routes_version = _version[0]
+        route = tuple(peer for peer in self._peers
+                      if (peer is not self or self.receive_own_messages)
+                      and (peer._masks is None or peer._accepts(msg)))
+        self._routes[key] = route
+        return route
 
     def recv(self, timeout: float | None = None):
         """The queued frame if there is one (filters were applied at delivery, so no checks and
@@ -132,6 +151,7 @@ class LocalBus(BusABC):
                 peers = _channels.get(self.channel_id, [])
                 if self in peers:
                     peers.remove(self)
+                _version[0] += 1
                 if not peers:
                     _channels.pop(self.channel_id, None)
         super().shutdown()

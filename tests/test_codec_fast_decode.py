@@ -11,11 +11,11 @@ def test_fast_unpack_equals_cantools_on_random_payloads():
     checked = 0
     for name in codec.names:
         info = codec._info(name)
-        assert info.unpack is not None, f"{name}: no fast decoder"
+        assert info.check_fast is not None, f"{name}: no fast decoder"
         for _ in range(500):
             data = bytes(rnd.randrange(256) for _ in range(info.length))
             expect = info.message.decode(data, decode_choices=False)
-            got = info.unpack.decode(data)
+            got = info.check_fast(data)[0]
             assert got == expect
             assert all(type(got[k]) is type(expect[k]) for k in expect)
             checked += 1

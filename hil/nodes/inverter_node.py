@@ -14,9 +14,7 @@ from hil.profiles.port import InverterPort, get_port
 from sim_ecu.inverter import InverterConfig, InverterFault, InverterModel
 
 
-def dbc_fault_bits(faults: InverterFault) -> int:
-    """Model fault flags -> the abstract fault bits of `hil.profiles` (watchdog, over-speed,
-    over-current, over-temperature: bits 0..3, as in our status frame)."""
+def _fault_bits(faults: int) -> int:
     bits = 0
     if faults & (InverterFault.WATCHDOG | InverterFault.COMMAND_INVALID):
         bits |= 1
@@ -27,6 +25,16 @@ def dbc_fault_bits(faults: InverterFault) -> int:
     if faults & InverterFault.OVERTEMP:
         bits |= 8
     return bits
+
+
+_ALL_FAULTS = int(sum(InverterFault))
+_FAULT_BITS = tuple(_fault_bits(f) for f in range(_ALL_FAULTS + 1))  # flag operations are slow: a table
+
+
+def dbc_fault_bits(faults: InverterFault) -> int:
+    """Model fault flags -> the abstract fault bits of `hil.profiles` (watchdog, over-speed,
+    over-current, over-temperature: bits 0..3, as in our status frame)."""
+    return _FAULT_BITS[int(faults) & _ALL_FAULTS]
 
 
 class InverterNode(Node):
