@@ -333,7 +333,7 @@ class Controller:
         omega_d = yaw_rate_reference(state.vx, state.delta_f, state.mu, v)
         self.stats.mode_steps[mode.name] += 1
         yi_now, ri_now = float(a.yaw_index[0]), float(a.roll_index[0])
-        extra = {"refreshed": refreshed, "yi_max": float(a.yaw_index.max()), "ri_max": float(a.roll_index.max()),
+        extra = {"refreshed": refreshed, "yi_max": a.yaw_index_max, "ri_max": a.roll_index_max,
                  "c1": a.c1, "ltr_now": ltr_now}
         if mode == Mode.NO_CONTROL:
             self._u_prev_mpc = u_ref

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,8 @@ class HorizonAssessment:
     c1: float
     yaw_unstable: bool  # some predicted YI >= c1
     roll_unstable: bool  # some predicted RI >= 1
+    yaw_index_max: float = math.nan  # max YI over the horizon, rad/s
+    roll_index_max: float = math.nan  # max RI over the horizon
 
 
 def ltr_weight(ltr: float, center: float = 0.6, span: float = 0.2) -> float:
@@ -47,7 +50,8 @@ def assess_horizon(beta, beta_dot, phi, phi_dot, mu: float, stability: Stability
     k1, c1 = stability.k1(mu), stability.c1(mu)
     yi = yaw_index(beta, beta_dot, k1)
     ri = roll_index(phi, phi_dot, stability)
-    return HorizonAssessment(yi, ri, c1, bool(yi.max() >= c1), bool(ri.max() >= 1.0))
+    yi_max, ri_max = float(yi.max()), float(ri.max())
+    return HorizonAssessment(yi, ri, c1, yi_max >= c1, ri_max >= 1.0, yi_max, ri_max)
 
 
 def select_mode(yaw_unstable: bool, roll_unstable: bool) -> Mode:

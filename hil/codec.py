@@ -58,8 +58,16 @@ class CodecError(HilError, ValueError):
     """Encoding failed: unknown message, missing or out-of-range signal, counter/CRC given."""
 
 
+_DBC_CACHE: dict[tuple, Any] = {}
+
+
 def load_dbc(path: str | Path | None = None, strict: bool = True) -> cantools.database.can.Database:
-    """Load a DBC (None: the shipped `dbc/yric_hil.dbc`); any failure is a one-line HilError."""
+    """Load a DBC (None: the shipped `dbc/yric_hil.dbc`); any failure is a one-line HilError.
+
+    A file already loaded (same path, size and modification time) gives the same Database
+    object again: a run builds a codec per node, and parsing costs about 0.1 s a time. Callers
+    treat it as read-only.
+    """
     if path is None:
         import dbc
 
@@ -67,6 +75,21 @@ def load_dbc(path: str | Path | None = None, strict: bool = True) -> cantools.da
     p = Path(path)
     if not p.is_file():
         raise HilError(f"DBC file not found: {p}")
+    try:
+        st = p.stat()
+        key = (str(p.resolve()), st.st_size, st.st_mtime_ns, strict)
+    except OSError as exc:
+        raise HilError(f"cannot read DBC {p}: {exc.strerror or exc}") from None
+    db = _DBC_CACHE.get(key)
+    if db is None:
+        db = _load_dbc(p, strict)
+        if len(_DBC_CACHE) > 32:
+            _DBC_CACHE.clear()
+        _DBC_CACHE[key] = db
+    return db
+
+
+def _load_dbc(p: Path, strict: bool) -> cantools.database.can.Database:
     try:
         db = cantools.database.load_file(str(p), database_format="dbc" if p.suffix.lower() == ".dbc" else None, strict=strict)
     except Exception as exc:  # cantools raises many types for a malformed file

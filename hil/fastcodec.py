@@ -23,6 +23,7 @@ codec's general CRC.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any, Callable
 
 from cantools.database.conversion import IdentityConversion, LinearConversion, LinearIntegerConversion
@@ -77,8 +78,13 @@ def _crc_lines(info: Any, ns: dict) -> list[str] | None:
     return lines
 
 
+@lru_cache(maxsize=1024)
+def _code(src: str, name: str) -> Any:
+    return compile(src, f"<hil.fastcodec {name}>", "exec")  # every node's codec has the same layouts
+
+
 def _compile(src: str, ns: dict, name: str) -> Callable:
-    exec(compile(src, f"<hil.fastcodec {name}>", "exec"), ns)
+    exec(_code(src, name), ns)
     return ns[name]
 
 

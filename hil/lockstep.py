@@ -39,7 +39,7 @@ class BusObserver:
 
     def observe(self, msg: can.Message, stamp: float | None) -> str | None:
         """Log, check and record one frame; returns its message name if accepted."""
-        if stamp is not None:
+        if stamp is not None and self.writer is not None:  # the log gets the frame as seen here
             msg = can.Message(timestamp=stamp, arbitration_id=msg.arbitration_id,
                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                               is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
@@ -53,7 +53,7 @@ class BusObserver:
         if dec is None:
             return None
         if self.on_decoded is not None:
-            self.on_decoded(dec.name, dec.signals, float(msg.timestamp))
+            self.on_decoded(dec.name, dec.signals, float(msg.timestamp if stamp is None else stamp))
         return dec.name
 
 

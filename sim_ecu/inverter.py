@@ -361,6 +361,11 @@ class InverterModel:
     def torque(self) -> float:
         return self._out
 
+    def feedback(self) -> tuple[float, float, InverterState, InverterFault, bool]:
+        """What a status frame carries: (torque N*m, speed rad/s, state, faults, torque limited);
+        the same values as `status()`, without the envelope figures (every 2 ms per wheel)."""
+        return self._out, self._speed, self.state, self.faults, self._limited
+
     def status(self) -> InverterStatus:
         m = self.motor
         w = self._speed

@@ -47,3 +47,33 @@ def test_fast_and_cantools_receivers_agree_on_a_frame_stream():
         if da is not None:
             assert da.signals == db.signals
     assert rx_slow.stats.total.rejected == rx_fast.stats.total.rejected > 0
+
+
+def test_generated_encoder_takes_plain_frames_and_leaves_the_rest_to_cantools():
+    """In-range numbers go through the generated function (not silently always the general
+    path); out of range, NaN, choice names or a missing signal give None there."""
+    from hil.e2e import E2EScheme
+
+    slow = Codec()
+    for schemes in ({}, {"INV_FL_CMD": E2EScheme(data_id=0x1234, data_id_mode="alt", data_id_position="after")}):
+        fast = Codec(fast=True, schemes=schemes)
+        ref = Codec(schemes=schemes)
+        rnd = random.Random(5)
+        for name in fast.names:
+            info = fast._info(name)
+            scheme = fast.scheme(name)
+            skip = {scheme.counter_signal, scheme.crc_signal} if scheme else set()
+            for _ in range(20):
+                sig = {}
+                for s in slow.message(name).signals:
+                    if s.name not in skip:
+                        sig[s.name] = (round(rnd.uniform(s.minimum, s.maximum) / s.scale) * s.scale)
+                        sig[s.name] = min(max(sig[s.name], s.minimum), s.maximum)
+                counter = fast.tx_counter(name)
+                data = info.encode_fast(sig, counter)
+                assert data is not None, (name, sig)
+                assert data == bytes(ref.encode(name, sig).data) == bytes(fast.encode(name, sig).data)
+    info = Codec(fast=True)._info("INV_FL_CMD")
+    for bad in ({"Mode": 1, "TorqueReq": 650.2}, {"Mode": 1, "TorqueReq": float("nan")},
+                {"Mode": "ENABLE", "TorqueReq": 0.0}, {"Mode": 1}, {"Mode": 1, "TorqueReq": 1.0, "X": 0}):
+        assert info.encode_fast(bad, 0) is None

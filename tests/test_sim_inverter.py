@@ -287,3 +287,12 @@ def test_bad_inputs_raise_clear_errors():
         inv.step(0.001, 0.0, float("nan"))
     inv.on_command(0.0, 0.0, 7, True)  # unknown mode: counted invalid, no exception
     assert inv.status().invalid_commands == 1
+
+
+def test_feedback_is_what_status_reports():
+    inv = enabled()
+    for torque, speed in ((300.0, 20.0), (-500.0, 120.0), (650.0, 100.0)):
+        run(inv, torque, 0.0, 0.02, 0.001, speed=speed)
+        st = inv.status()
+        assert inv.feedback() == (st.torque, st.speed, st.state, st.faults, st.torque_limited)
+    assert inv.feedback()[4] is True  # 650 N*m at 100 rad/s is beyond the power envelope

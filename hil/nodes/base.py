@@ -74,9 +74,9 @@ class Node:
         self._ids: dict[int, tuple] = {}
         self._ext_ids: dict[int, tuple] = {}
         for n in own:
-            self._route(codec, n, self.receiver, self._on_own)
+            self._route(codec, n, self.receiver, self.on_frame)
         for n in inv:
-            self._route(self.inv_codec, n, self.inv_receiver, self._on_inv)
+            self._route(self.inv_codec, n, self.inv_receiver, self.on_inverter_frame)
         # Receive only our frames (the kernel filters on SocketCAN, `local` at delivery).
         own_f = [(codec, n) for n in own]
         inv_f = [(self.inv_codec, n) for n in inv]
@@ -118,12 +118,6 @@ class Node:
             bus.set_filters(filters)
         except (NotImplementedError, can.CanError):
             pass
-
-    def _on_own(self, name: str, signals: dict, now: float) -> None:
-        self.on_frame(name, signals, now)
-
-    def _on_inv(self, name: str, signals: dict, now: float) -> None:
-        self.on_inverter_frame(name, signals, now)
 
     # -- scheduling of this node's cyclic messages, on the step grid ---------------------------
     def every(self, name: str, period: float | None = None, *, inverter: bool = False) -> None:

@@ -98,9 +98,9 @@ class InverterNode(Node):
                 self._send_status(name)
 
     def _send_status(self, name: str) -> None:
-        st = self.model.status()
-        self.send_inv(name, self.port.feedback_signals(self.wheel, name, st.torque, st.speed, int(st.state),
-                                                       dbc_fault_bits(st.faults), st.torque_limited))
+        torque, speed, state, faults, limited = self.model.feedback()
+        self.send_inv(name, self.port.feedback_signals(self.wheel, name, torque, speed, int(state),
+                                                       dbc_fault_bits(faults), limited))
 
     def shutdown(self, max_ramp_s: float = 0.5) -> None:
         """Zero torque: the model is commanded OFF and stepped until its torque is zero (the
