@@ -41,6 +41,8 @@ def test_hil_perf_writes_json(tmp_path, capsys):
 def test_hil_perf_rejects_bad_options(tmp_path, capsys):
     assert main(["perf", "--steps", "10"]) == 2
     assert "at least 100" in capsys.readouterr().err
+    assert main(["perf", "--repeat", "0"]) == 2
+    assert "--repeat must be at least 1" in capsys.readouterr().err
     assert main(["perf", "--steps", "300", "--json", str(tmp_path / "no" / "such" / "dir.json")]) == 2
     assert "cannot write" in capsys.readouterr().err
 
@@ -49,10 +51,13 @@ def test_hil_perf_closed_loop_figures(tmp_path):
     """The closed-loop part on a short run: every figure present and positive (no timing targets)."""
     from hil.commands.perf import closed_loop_benchmark
 
-    r = closed_loop_benchmark(duration=0.3)
+    r = closed_loop_benchmark(duration=0.3, repeat=3)
     assert set(r["runs"]) == {"default_2ms_local", "default_2ms_python_can_virtual", "paper_T_1ms_local"}
     for x in r["runs"].values():
         assert x["error"] is None and x["realtime_factor"] > 0 and x["frames"] > 0
+        assert x["realtime_factor_min"] <= x["realtime_factor"] <= x["realtime_factor_max"]
+    assert r["runs"]["default_2ms_local"]["repeats"] == len(r["runs"]["default_2ms_local"]["realtime_factors"]) == 3
+    assert r["runs"]["default_2ms_python_can_virtual"]["repeats"] == 1
     # T = 1 ms doubles the 2 ms frames, SYNC and the acknowledgements; the 10-50 ms frames stay.
     assert r["runs"]["paper_T_1ms_local"]["frames"] > 1.5 * r["runs"]["default_2ms_local"]["frames"]
     assert all(v >= 0 for v in r["parts_us_per_2ms_step"].values())

@@ -17,6 +17,7 @@ Structure for extension: `synthetic_trajectory()` -> states, `controller_benchma
 from __future__ import annotations
 
 import math
+import statistics
 import time
 from pathlib import Path
 
@@ -274,6 +275,8 @@ def print_report(result: dict) -> None:
 def run(args) -> int:
     if args.steps < 100:
         raise HilError(f"--steps must be at least 100, got {args.steps}")
+    if args.repeat < 1:
+        raise HilError(f"--repeat must be at least 1, got {args.repeat}")
     if args.json and not Path(args.json).resolve().parent.is_dir():
         raise HilError(f"cannot write {args.json}: no such directory")
     formulations = ("condensed", "sparse") if args.formulation == "both" else (args.formulation,)
@@ -296,7 +299,7 @@ def run(args) -> int:
     if len(formulations) > 1:
         main["formulations"] = {f: results[f]["controller_step_ms"] for f in formulations}
     if not args.controller_only:
-        main["closed_loop"] = closed_loop_benchmark(args.duration)
+        main["closed_loop"] = closed_loop_benchmark(args.duration, args.repeat)
         print_closed_loop(main["closed_loop"])
     if args.json:
         write_json(args.json, main)
@@ -316,6 +319,8 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--controller-only", action="store_true", help="skip the closed-loop figures")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="closed-loop runs: simulated seconds (default: the whole double lane change)")
+    p.add_argument("--repeat", type=int, default=5, metavar="N",
+                   help="closed-loop runs on the local bus: repeats, the median reported (default 5)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.set_defaults(func=run)
 
@@ -427,22 +432,43 @@ def codec_throughput(frames: int = 20000) -> dict:
             n = names[i % len(names)]
             msgs.append(codec.encode(n, sig[n]))
         out[label] = frames / (time.perf_counter() - t0)
-    rx = Receiver(Codec())
-    t0 = time.perf_counter()
-    for i, m in enumerate(msgs):
-        rx.feed(m, i * 1e-4)
-    out["receive_check_decode"] = frames / (time.perf_counter() - t0)
+    for label, fast in (("receive_check_decode_cantools", False), ("receive_check_decode_fast", True)):
+        rx = Receiver(Codec(fast=fast))
+        t0 = time.perf_counter()
+        for i, m in enumerate(msgs):
+            rx.feed(m, i * 1e-4)
+        out[label] = frames / (time.perf_counter() - t0)
     return out
 
 
-def closed_loop_benchmark(duration: float | None = None) -> dict:
+def _repeated(samples: list[dict]) -> dict:
+    """One entry of `runs`: the median run's figures, with every repeat's real-time factor."""
+    rtf = sorted(x["realtime_factor"] for x in samples)
+    med = statistics.median(rtf)
+    out = dict(min(samples, key=lambda x: abs(x["realtime_factor"] - med)))
+    out.update(realtime_factor=med, realtime_factor_min=rtf[0], realtime_factor_max=rtf[-1],
+               realtime_factor_cpu=statistics.median(x["realtime_factor_cpu"] for x in samples),
+               repeats=len(samples), realtime_factors=[x["realtime_factor"] for x in samples])
+    return out
+
+
+def closed_loop_benchmark(duration: float | None = None, repeat: int = 5) -> dict:
     """Real-time factors of lockstep double lane changes (80 km/h, mu 0.6, YRIC): default period
     (2 ms) on our `local` bus and on python-can's `virtual`, and the paper's T = 1 ms as the CAN
-    period; the cost per step of each part; frames per second through the codec."""
+    period; the cost per step of each part; frames per second through the codec.
+
+    The machine is shared and one run's wall time varies by tens of percent: the `local` runs are
+    repeated `repeat` times, the two periods taking turns so that a busy spell hits both, and the
+    median is reported (and judged against the target) with the spread. python-can's `virtual`,
+    a reference point only, runs once."""
+    default, paper = [], []
+    for _ in range(max(1, repeat)):
+        default.append(_timed_run(duration=duration))
+        paper.append(_timed_run(duration=duration, tick=0.001, controller_period=0.001))
     runs = {
-        "default_2ms_local": _timed_run(duration=duration),
-        "default_2ms_python_can_virtual": _timed_run(duration=duration, bus="virtual"),
-        "paper_T_1ms_local": _timed_run(duration=duration, tick=0.001, controller_period=0.001),
+        "default_2ms_local": _repeated(default),
+        "default_2ms_python_can_virtual": _repeated([_timed_run(duration=duration, bus="virtual")]),
+        "paper_T_1ms_local": _repeated(paper),
     }
     return {"runs": runs, "parts_us_per_2ms_step": _instrumented_parts(duration or 4.0),
             "codec_frames_per_s": codec_throughput(),
@@ -452,9 +478,10 @@ def closed_loop_benchmark(duration: float | None = None) -> dict:
 def print_closed_loop(r: dict) -> None:
     print("closed loop, lockstep double lane change, 80 km/h, mu 0.6, YRIC:")
     for name, x in r["runs"].items():
-        print(f"  {name:<32} {x['sim_s']:.2f} s simulated in {x['wall_s']:.2f} s wall: "
-              f"{x['realtime_factor']:.2f}x real time ({x['realtime_factor_cpu']:.2f}x on CPU time), "
-              f"{x['frames']} frames")
+        spread = (f"median of {x['repeats']}, {x['realtime_factor_min']:.2f}-{x['realtime_factor_max']:.2f}x"
+                  if x["repeats"] > 1 else "one run")
+        print(f"  {name:<32} {x['sim_s']:.2f} s simulated: {x['realtime_factor']:.2f}x real time ({spread}; "
+              f"{x['realtime_factor_cpu']:.2f}x on CPU time), {x['frames']} frames")
     t = r["targets"]
     d = r["runs"]["default_2ms_local"]["realtime_factor"]
     f = r["runs"]["paper_T_1ms_local"]["realtime_factor"]
@@ -464,5 +491,6 @@ def print_closed_loop(r: dict) -> None:
     for k, v in r["parts_us_per_2ms_step"].items():
         print(f"    {k:<48} {v:8.1f} us")
     c = r["codec_frames_per_s"]
-    print(f"  codec: encode {c['encode_cantools']:.0f} frames/s (cantools strict), {c['encode_fast']:.0f} frames/s "
-          f"(fast path, byte-identical), receive+check+decode {c['receive_check_decode']:.0f} frames/s")
+    print(f"  codec, frames/s: encode {c['encode_cantools']:.0f} (cantools strict), {c['encode_fast']:.0f} "
+          f"(generated, byte-identical); receive+check+decode {c['receive_check_decode_cantools']:.0f} (cantools), "
+          f"{c['receive_check_decode_fast']:.0f} (generated)")
