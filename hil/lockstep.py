@@ -97,9 +97,11 @@ class LockstepMaster:
         t = self.time_of(k)
         timeout = self.ack_timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
+        recv = self.bus.recv
         while pending:
-            wait = max(0.0, deadline - time.monotonic())
-            msg = self.bus.recv(wait)
+            msg = recv(0.0)  # what is queued already (in one process: everything), no clock read
+            if msg is None:
+                msg = recv(max(0.0, deadline - time.monotonic()))
             if msg is None:
                 if time.monotonic() >= deadline:
                     names = ", ".join(sorted(pending))

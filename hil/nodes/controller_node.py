@@ -143,12 +143,12 @@ class ControllerNode(Node):
                 self.last_output = out
             self._command_cycle(now, torques)
         out = self.last_output
-        if out is not None:
+        due = [name for name in ("CTRL_STATUS", "CTRL_TARGET") if self.due(name)]
+        if out is not None and due:
             st = self.step_times[-1] if (self.stamp_step_time and self.step_times) else 0.0
             sig = yric.controller_signals(out, st)
-            for name in ("CTRL_STATUS", "CTRL_TARGET"):
-                if self.due(name):
-                    self.send(name, sig[name])
+            for name in due:
+                self.send(name, sig[name])
 
     def _command_cycle(self, now: float, torques) -> None:
         phase = self.phase
