@@ -600,6 +600,12 @@ class Receiver:
             codec._info(n)
             self._timeout[n] = t
         self.stats = ReceiverStats(messages={n: s.stats for n, s in self._state.items()})
+        self._index()
+
+    def _index(self) -> None:
+        """(frame ID, extended) -> (message info, state) of the messages listened to."""
+        infos = {n: self.codec._info(n) for n in self._state}
+        self._listened = {(i.frame_id, i.extended): (i, self._state[n]) for n, i in infos.items()}
 
     # -- per frame ------------------------------------------------------------------------
     def feed(self, frame: can.Message, now: float) -> Decoded | None:
@@ -609,16 +615,17 @@ class Receiver:
 
     def check(self, frame: can.Message, now: float) -> tuple[FrameStatus, Decoded | None]:
         """Like `feed`, but says why; a rejected but decodable frame also gets its values."""
-        info = self._by_id.get((frame.arbitration_id, bool(frame.is_extended_id)))
-        if info is None:
-            if frame.is_error_frame or frame.is_remote_frame:
+        key = (frame.arbitration_id, frame.is_extended_id)  # (id, 1) and (id, True) are the same key
+        entry = self._listened.get(key)
+        if entry is None:
+            if self._by_id.get(key) is not None or frame.is_error_frame or frame.is_remote_frame:
                 self.stats.ignored += 1
                 return FrameStatus.IGNORED, None
             self.stats.unknown += 1
             self.stats.unknown_ids[(frame.arbitration_id, bool(frame.is_extended_id))] += 1
             return FrameStatus.UNKNOWN, None
-        rx = self._state.get(info.name)
-        if rx is None or frame.is_error_frame or frame.is_remote_frame:
+        info, rx = entry
+        if frame.is_error_frame or frame.is_remote_frame:
             self.stats.ignored += 1
             return FrameStatus.IGNORED, None
         st = rx.stats
@@ -721,3 +728,4 @@ class Receiver:
         for n in self._state:
             self._state[n] = _RxState()
         self.stats = ReceiverStats(messages={n: s.stats for n, s in self._state.items()})
+        self._index()

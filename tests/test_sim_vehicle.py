@@ -213,7 +213,6 @@ def test_standing_start_on_low_friction_spins_the_wheels_stably(dt):
 def test_locked_wheel_brake_stops_in_the_sliding_distance(dt):
     mu, v0 = 0.8, 20.0
     plant = VehiclePlant(P, mu, v0)
-    x = 0.0
     t = 0.0
     locked_at = None
     while t < 8.0:

@@ -18,7 +18,6 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from pathlib import Path
 
 import can
 import pytest
