@@ -12,7 +12,7 @@ from hil.record import Recorder, RunRecord
 
 def record_from_log(path: str, codec: Codec | None = None) -> tuple[RunRecord, dict]:
     """Decode every frame of a log and rebuild the run's series. Returns (record, counts)."""
-    codec = codec or Codec()
+    codec = codec or Codec(fast=True)
     rx = Receiver(codec)
     rec = Recorder(yric.record_frame)
     stats = LogReadStats()

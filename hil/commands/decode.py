@@ -80,7 +80,7 @@ def run(args) -> int:
     from hil.codec import Codec, FrameStatus, Receiver
     from hil.logio import LogReadStats, read_log
 
-    codec = Codec(args.dbc)
+    codec = Codec(args.dbc, fast=True)
     select = _Selection(args.signals)
     # CSV columns: every selected signal of the DBC (counter/CRC only if asked for by name)
     columns: dict[str, int] = {}

@@ -103,7 +103,7 @@ def run(args) -> int:
 
     from hil.codec import Codec
 
-    codec = Codec(args.dbc)
+    codec = Codec(args.dbc, fast=True)
     pattern = None
     if args.filter:
         try:

@@ -50,10 +50,10 @@ def replay_offline(path: str, controller: str, tolerance: float, max_report: int
     from hil.ports import yric
     from hil.runner import RunConfig, controller_config
 
-    codec = Codec()
+    codec = Codec(fast=True)
     cap = _Capture()
     ccfg = controller_config(RunConfig(controller=controller), codec)
-    node = ControllerNode(cap, Codec(), 0.002, DEFAULT, ccfg, lockstep=True)
+    node = ControllerNode(cap, Codec(fast=True), 0.002, DEFAULT, ccfg, lockstep=True)
     inputs = set(node._ids)
     tx_ids = {codec.frame_id(n): n for n in COMPARED}
     sync_id = codec.frame_id(yric.SYNC)
