@@ -343,8 +343,9 @@ class _QPBase:
         if ext is None or not hasattr(ext, "update_data_vec"):
             self.solver.update(**kwargs)
             return
-        np.clip(self.l, -_INF, _INF, out=self._l_c)
-        np.clip(self.u, -_INF, _INF, out=self._u_c)
+        # = np.clip(x, -INF, INF), as two ufunc calls (np.clip's Python layers cost more here)
+        np.minimum(np.maximum(self.l, -_INF, out=self._l_c), _INF, out=self._l_c)
+        np.minimum(np.maximum(self.u, -_INF, out=self._u_c), _INF, out=self._u_c)
         ext.update_data_vec(q=kwargs["q"], l=self._l_c, u=self._u_c)
         if "Px" in kwargs or "Ax" in kwargs:
             ext.update_data_mat(P_x=kwargs.get("Px"), P_i=None, A_x=kwargs.get("Ax"), A_i=None)
@@ -472,6 +473,7 @@ class CondensedQP(_QPBase):
         self._r_diag = 0.0
         self._r_mat = np.zeros((N_INPUT, N_INPUT))
         self.w_null = 0.0  # per N^2, condensed formulation only (ControllerConfig.w_fx_null)
+        self._null_blocks = np.kron(np.eye(self.nc), NO_MOMENT_PROJECTOR)  # the projector per move
 
     def set_model(self, pred: Prediction) -> None:
         """New linearisation: the LTR rows of A change (values only)."""
@@ -495,7 +497,7 @@ class CondensedQP(_QPBase):
         h = self._theta.T @ qth
         h[np.diag_indices(nu)] += weights.w_fx
         if self.w_null:
-            h += self.w_null * np.kron(np.eye(self.nc), NO_MOMENT_PROJECTOR)
+            h += self.w_null * self._null_blocks
         px = np.empty(self._p_rows.size + 1)
         px[:-1] = 2.0 * s2 * h[self._p_rows, self._p_cols]
         px[-1] = 2.0 * slack_weight
