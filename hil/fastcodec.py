@@ -50,7 +50,7 @@ def _crc_lines(info: Any, ns: dict) -> list[str] | None:
     scheme = info.scheme
     if info.table is None:
         ns["CRC_OF"] = info.crc_of
-        return ["crc = CRC_OF(d, counter)"]
+        return ["crc = CRC_OF(bytes(d), counter)"]  # a vendor checksum gets bytes, as on the general path
     table = info.table
     ns["T"] = table
     c0 = scheme.crc_init & 0xFF

@@ -55,7 +55,9 @@ def test_generated_encoder_takes_plain_frames_and_leaves_the_rest_to_cantools():
     from hil.e2e import E2EScheme
 
     slow = Codec()
-    for schemes in ({}, {"INV_FL_CMD": E2EScheme(data_id=0x1234, data_id_mode="alt", data_id_position="after")}):
+    xor = lambda data: (sum(data) & 0xFF) ^ 0x5A  # noqa: E731  a vendor-style checksum
+    for schemes in ({}, {"INV_FL_CMD": E2EScheme(data_id=0x1234, data_id_mode="alt", data_id_position="after")},
+                    {"INV_FL_CMD": E2EScheme(data_id=0x0101, checksum=xor)}):
         fast = Codec(fast=True, schemes=schemes)
         ref = Codec(schemes=schemes)
         rnd = random.Random(5)
@@ -73,6 +75,14 @@ def test_generated_encoder_takes_plain_frames_and_leaves_the_rest_to_cantools():
                 data = info.encode_fast(sig, counter)
                 assert data is not None, (name, sig)
                 assert data == bytes(ref.encode(name, sig).data) == bytes(fast.encode(name, sig).data)
+        # and the generated check of these schemes accepts good frames and refuses a flipped bit
+        rx, rx_ref = Receiver(Codec(fast=True, schemes=schemes)), Receiver(Codec(schemes=schemes))
+        for i in range(40):
+            f = fast.encode("INV_FL_CMD", {"Mode": 1, "TorqueReq": 0.1 * i})
+            if i % 5 == 4:
+                f.data[2] ^= 0x04
+            a, b = rx.check(f, i * 0.002), rx_ref.check(f, i * 0.002)
+            assert a[0] == b[0] and (a[0].value == "ok") == (i % 5 != 4)
     info = Codec(fast=True)._info("INV_FL_CMD")
     for bad in ({"Mode": 1, "TorqueReq": 650.2}, {"Mode": 1, "TorqueReq": float("nan")},
                 {"Mode": "ENABLE", "TorqueReq": 0.0}, {"Mode": 1}, {"Mode": 1, "TorqueReq": 1.0, "X": 0}):
