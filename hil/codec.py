@@ -32,6 +32,7 @@ from typing import Any
 
 import can
 import cantools
+import numpy as np
 
 from hil import fastcodec
 from hil.e2e import E2EScheme, _table, crc8
@@ -429,7 +430,8 @@ class Codec:
                     self._tx_counter[name] = (counter + 1) % scheme.counter_modulo
                 return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=data,
                                    dlc=info.length, timestamp=timestamp)
-        values = dict(signals)
+        # numpy scalars as Python numbers: cantools refuses numpy integers for enum signals
+        values = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in signals.items()}
         counter = 0
         if scheme is not None:
             for s in (scheme.counter_signal, scheme.crc_signal):
@@ -450,7 +452,7 @@ class Codec:
             values = self.clamp(name, values)
         try:
             data = info.message.encode(values, strict=True, padding=False)
-        except (cantools.database.EncodeError, ValueError, TypeError, KeyError, OverflowError) as exc:
+        except (cantools.database.EncodeError, ValueError, TypeError, KeyError, OverflowError, AttributeError) as exc:
             raise CodecError(f"{name}: {' '.join(str(exc).split())}") from None
         if info.crc is not None:
             data = info.crc.put(data, info.crc_of(data, counter))

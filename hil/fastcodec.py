@@ -6,14 +6,15 @@ encoder and even a loop over a signal table spend most of their time on Python o
 signal. Here each message gets a straight-line function (written out from its layout when the
 codec is built, then compiled), with the message's constants bound by name:
 
-- `encoder(values, counter) -> bytes | None`: the payload with the counter and the CRC filled,
-  or None whenever anything is unusual (a signal missing or extra, a value outside its DBC range
-  or not a plain number, a choice name, NaN); the codec then takes its general path, which
-  clamps, raises the proper `CodecError` or encodes choice names. So the generated code only
-  ever produces frames the general path would produce byte for byte (tested for every message).
-- `checker(data) -> (signals, counter, crc_ok)`: physical values exactly as cantools'
-  `decode(..., decode_choices=False)` returns them (the same scale and offset objects, so the
-  same floats and ints), the alive counter, and whether the CRC matches.
+- `encoder(info)` gives `encode(values, counter) -> bytes | None`: the payload with the counter
+  and the CRC filled, or None whenever anything is unusual (a signal missing or extra, a value
+  outside its DBC range or not a plain number, a choice name, NaN); the codec then takes its
+  general path, which clamps, raises the proper `CodecError` or encodes choice names. So the
+  generated code only ever produces frames the general path would produce byte for byte (tested
+  for every message).
+- `checker(info)` gives `check(data) -> (signals, counter, crc_ok)`: physical values exactly as
+  cantools' `decode(..., decode_choices=False)` returns them (the same scale and offset objects,
+  so the same floats and ints), the alive counter, and whether the CRC matches.
 
 Only for messages of little-endian integer signals (all of ours), where the layout is a plain
 integer: other messages keep the general path. The CRC is the table CRC-8 of `hil.e2e` unrolled
@@ -132,17 +133,6 @@ def encoder(info: Any) -> Callable[[dict, int], bytes | None] | None:
         body.append("return d")
     src = "def encode(values, counter):\n" + "".join(f"    {line}\n" for line in body)
     return _compile(src, ns, "encode")
-
-
-def decoder(message: Any) -> Callable[[bytes], dict] | None:
-    """The generated decoder (physical values as cantools gives them, choices not applied)."""
-    if not _usable(message):
-        return None
-    ns: dict[str, Any] = {}
-    body = ["v = int.from_bytes(d, 'little')"] + _value_lines(message, ns)
-    body.append("return out")
-    src = "def decode(d):\n" + "".join(f"    {line}\n" for line in body)
-    return _compile(src, ns, "decode")
 
 
 def _value_lines(message: Any, ns: dict) -> list[str]:

@@ -87,3 +87,24 @@ def test_generated_encoder_takes_plain_frames_and_leaves_the_rest_to_cantools():
     for bad in ({"Mode": 1, "TorqueReq": 650.2}, {"Mode": 1, "TorqueReq": float("nan")},
                 {"Mode": "ENABLE", "TorqueReq": 0.0}, {"Mode": 1}, {"Mode": 1, "TorqueReq": 1.0, "X": 0}):
         assert info.encode_fast(bad, 0) is None
+
+
+def test_numpy_scalars_encode_like_python_numbers():
+    """Controller outputs are often numpy scalars: both paths take them (cantools alone refuses
+    numpy integers for enum signals), out-of-range ones too (clamped, or a one-line CodecError)."""
+    import numpy as np
+    import pytest
+
+    from hil.codec import CodecError
+
+    for fast in (False, True):
+        ref, c = Codec(fast=fast), Codec(fast=fast)
+        for mode, tq in ((np.int64(1), np.float64(12.3)), (np.int32(2), np.float32(-40.5)), (np.int64(1), np.int64(7))):
+            a = ref.encode("INV_FL_CMD", {"Mode": int(mode), "TorqueReq": float(tq)})
+            b = c.encode("INV_FL_CMD", {"Mode": mode, "TorqueReq": tq})
+            assert bytes(a.data) == bytes(b.data)
+        a = ref.encode("INV_FL_CMD", {"Mode": 1, "TorqueReq": 650.0})
+        b = c.encode("INV_FL_CMD", {"Mode": np.int64(1), "TorqueReq": np.float64(900.0)}, clamp=True)
+        assert bytes(a.data) == bytes(b.data)  # the same counter: the same frame
+        with pytest.raises(CodecError, match="TorqueReq"):
+            c.encode("INV_FL_CMD", {"Mode": np.int64(1), "TorqueReq": np.float64(900.0)})
