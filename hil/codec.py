@@ -233,6 +233,8 @@ class _Msg:
         self.limits: dict[str, tuple[float, float]] = {}
         self.choices: dict[str, dict[int, str]] = {}
         for s in message.signals:
+            if not s.scale:
+                raise HilError(f"DBC: signal {s.name} of {self.name} has scale 0 (no value could be encoded)")
             raw_lo, raw_hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1)
             if s.is_float:
                 raw_lo, raw_hi = -math.inf, math.inf
@@ -452,7 +454,8 @@ class Codec:
             values = self.clamp(name, values)
         try:
             data = info.message.encode(values, strict=True, padding=False)
-        except (cantools.database.EncodeError, ValueError, TypeError, KeyError, OverflowError, AttributeError) as exc:
+        except (cantools.database.EncodeError, ValueError, TypeError, KeyError, OverflowError, AttributeError,
+                ZeroDivisionError) as exc:
             raise CodecError(f"{name}: {' '.join(str(exc).split())}") from None
         if info.crc is not None:
             data = info.crc.put(data, info.crc_of(data, counter))

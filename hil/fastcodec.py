@@ -46,7 +46,7 @@ def _usable(message: Any) -> bool:
     return True
 
 
-def _crc_lines(info: Any, ns: dict) -> list[str] | None:
+def _crc_lines(info: Any, ns: dict) -> list[str]:
     """Statements computing `crc` from payload `d` (CRC bits zero or ignored) and `counter`."""
     scheme = info.scheme
     if info.table is None:
@@ -120,7 +120,7 @@ def encoder(info: Any) -> Callable[[dict, int], bytes | None] | None:
                     f"    v = (r & {(1 << s.length) - 1}) << {s.start}")
     if not given:
         body.append("    v = 0")
-    body.append("except (TypeError, ValueError, OverflowError):")
+    body.append("except (TypeError, ValueError, OverflowError, ZeroDivisionError):")
     body.append("    return None")
     if info.counter is not None:
         body.append(f"v |= (counter & {info.counter.mask}) << {info.counter.shift}")

@@ -108,3 +108,20 @@ def test_numpy_scalars_encode_like_python_numbers():
         assert bytes(a.data) == bytes(b.data)  # the same counter: the same frame
         with pytest.raises(CodecError, match="TorqueReq"):
             c.encode("INV_FL_CMD", {"Mode": np.int64(1), "TorqueReq": np.float64(900.0)})
+
+
+def test_a_signal_with_scale_zero_is_a_one_line_dbc_error(tmp_path):
+    import pytest
+
+    import dbc
+    from hil.errors import HilError
+
+    text = open(dbc.dbc_path()).read()
+    bad = text.replace('SG_ TorqueReq : 16|16@1- (0.1,0) [-650|650] "Nm" INV_FL',
+                       'SG_ TorqueReq : 16|16@1- (0,0) [-650|650] "Nm" INV_FL')
+    assert bad != text
+    p = tmp_path / "zero_scale.dbc"
+    p.write_text(bad)
+    for fast in (False, True):
+        with pytest.raises(HilError, match="TorqueReq of INV_FL_CMD has scale 0"):
+            Codec(str(p), fast=fast)
