@@ -509,6 +509,9 @@ class FrameStatus(str, Enum):
     DECODE = "decode"  # cantools could not decode the payload
 
 
+_OK, _IGNORED = FrameStatus.OK, FrameStatus.IGNORED
+
+
 @dataclass
 class MessageStats:
     """Counters for one message (or the total over all)."""
@@ -615,24 +618,34 @@ class Receiver:
     # -- per frame ------------------------------------------------------------------------
     def feed(self, frame: can.Message, now: float) -> Decoded | None:
         """Check and decode one frame received at `now`; None if it was rejected or not ours."""
-        status, decoded = self.check(frame, now)
-        return decoded if status is FrameStatus.OK else None
+        status, info, signals, counter = self._check(frame, now)
+        return Decoded(info.name, signals, now, counter) if status is _OK else None
+
+    def accept(self, frame: can.Message, now: float) -> dict[str, float] | None:
+        """`feed` for callers that know the message already (by frame ID): its signals, or None."""
+        r = self._check(frame, now)
+        return r[2] if r[0] is _OK else None
 
     def check(self, frame: can.Message, now: float) -> tuple[FrameStatus, Decoded | None]:
         """Like `feed`, but says why; a rejected but decodable frame also gets its values."""
+        status, info, signals, counter = self._check(frame, now)
+        return status, (Decoded(info.name, signals, now, counter) if signals is not None else None)
+
+    def _check(self, frame: can.Message, now: float) -> tuple:
+        """(status, message info, signals or None, counter): the one implementation of the checks."""
         key = (frame.arbitration_id, frame.is_extended_id)  # (id, 1) and (id, True) are the same key
         entry = self._listened.get(key)
         if entry is None:
             if self._by_id.get(key) is not None or frame.is_error_frame or frame.is_remote_frame:
                 self.stats.ignored += 1
-                return FrameStatus.IGNORED, None
+                return _IGNORED, None, None, None
             self.stats.unknown += 1
             self.stats.unknown_ids[(frame.arbitration_id, bool(frame.is_extended_id))] += 1
-            return FrameStatus.UNKNOWN, None
+            return FrameStatus.UNKNOWN, None, None, None
         info, rx = entry
         if frame.is_error_frame or frame.is_remote_frame:
             self.stats.ignored += 1
-            return FrameStatus.IGNORED, None
+            return _IGNORED, None, None, None
         st = rx.stats
         st.received += 1
         data = frame.data
@@ -640,7 +653,7 @@ class Receiver:
             st.length_errors += 1
             rx.corrupt += 1
             self._error(rx)
-            return FrameStatus.LENGTH, None
+            return FrameStatus.LENGTH, info, None, None
         fast = info.check_fast
         if fast is not None:  # integer arithmetic only: cannot fail on a payload of the right length
             signals, counter, crc_ok = fast(data)
@@ -652,15 +665,14 @@ class Receiver:
                 st.decode_errors += 1
                 rx.corrupt += 1
                 self._error(rx)
-                return FrameStatus.DECODE, None
+                return FrameStatus.DECODE, info, None, None
             counter = info.counter.get(data) if info.counter is not None else None
             crc_ok = info.crc is None or info.crc.get(data) == info.crc_of(data, counter or 0)
-        decoded = Decoded(info.name, signals, now, counter)
         if not crc_ok:
             st.crc_errors += 1
             rx.corrupt += 1
             self._error(rx)
-            return FrameStatus.CRC, decoded
+            return FrameStatus.CRC, info, signals, counter
         if counter is not None:
             last = rx.last_counter
             timeout = self._timeout[info.name]
@@ -670,13 +682,13 @@ class Receiver:
                 if delta == 0:
                     st.counter_repeats += 1
                     self._error(rx)
-                    return FrameStatus.REPEAT, decoded
+                    return FrameStatus.REPEAT, info, signals, counter
                 # frames dropped as corrupt consumed counter values too: allow for them
                 if delta > scheme.max_delta_counter + rx.corrupt:
                     st.sequence_errors += 1
                     rx.last_counter = counter  # resynchronise (a restarted sender costs one frame)
                     self._error(rx)
-                    return FrameStatus.SEQUENCE, decoded
+                    return FrameStatus.SEQUENCE, info, signals, counter
                 gap = delta - 1 - rx.corrupt
                 if gap > 0:
                     st.lost += gap
@@ -689,7 +701,7 @@ class Receiver:
             rx.invalid = False
         rx.last_time = now
         rx.signals = signals
-        return FrameStatus.OK, decoded
+        return _OK, info, signals, counter
 
     def _error(self, rx: _RxState) -> None:
         st = rx.stats

@@ -70,7 +70,7 @@ class Node:
         self.inv_receiver = self.receiver if shared else Receiver(
             self.inv_codec, max_consecutive_errors=max_consecutive_errors, stale_multiple=stale_multiple,
             names=list(inv))
-        # frame ID -> (receiver, callback); standard and extended IDs apart
+        # frame ID -> (receiver, callback, message name); standard and extended IDs apart
         self._ids: dict[int, tuple] = {}
         self._ext_ids: dict[int, tuple] = {}
         for n in own:
@@ -97,7 +97,7 @@ class Node:
 
     def _route(self, codec: Codec, name: str, receiver: Receiver, cb) -> None:
         info = codec._info(name)
-        (self._ext_ids if info.extended else self._ids)[info.frame_id] = (receiver, cb)
+        (self._ext_ids if info.extended else self._ids)[info.frame_id] = (receiver, cb, name)
 
     @staticmethod
     def _set_filters(bus: can.BusABC, named: list) -> None:
@@ -165,11 +165,10 @@ class Node:
         if entry is None:
             self.receiver.check(msg, self.now)  # counts unknown / ignored
             return None
-        receiver, cb = entry
-        dec = receiver.feed(msg, self.now)
-        if dec is None:
-            return None
-        cb(dec.name, dec.signals, self.now)
+        receiver, cb, name = entry
+        signals = receiver.accept(msg, self.now)
+        if signals is not None:
+            cb(name, signals, self.now)
         return None
 
     def drain(self) -> None:

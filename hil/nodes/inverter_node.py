@@ -66,11 +66,11 @@ class InverterNode(Node):
         # the inverter's watchdog that something invalid arrived.
         if msg.arbitration_id == self._cmd_id and msg.is_extended_id == self._cmd_ext:
             self.stats.rx_frames += 1
-            dec = self.inv_receiver.feed(msg, self.now)
-            if dec is None:
+            signals = self.inv_receiver.accept(msg, self.now)
+            if signals is None:
                 self.model.on_command(self.now, 0.0, 0, valid=False)
             else:
-                torque, mode = self.port.wheel_command(self.wheel, dec.signals)
+                torque, mode = self.port.wheel_command(self.wheel, signals)
                 if mode is None:
                     self.model.on_command(self.now, 0.0, 0, valid=False)
                 else:
