@@ -129,8 +129,25 @@ def controller_signals(out: ControlOutput, step_time_s: float) -> dict[str, dict
 
 
 # -- recording a run from the bus -----------------------------------------------------------------
+_STATUS_WHEEL = {n: i for i, n in enumerate(STATUS)}
+_CMD_WHEEL = {n: i for i, n in enumerate(CMD)}
+
+
 def record_frame(sampler, name: str, s: dict) -> None:
     """Fold a decoded frame into a `hil.record.Sampler` (series names of `hil.record`)."""
+    i = _STATUS_WHEEL.get(name)  # the eight per-wheel frames first: most of the traffic
+    if i is not None:
+        act = list(sampler.latest.get("torque_act", (0.0,) * 4))
+        spd = list(sampler.latest.get("motor_speed", (0.0,) * 4))
+        act[i], spd[i] = s["TorqueAct"], s["MotorSpeed"]
+        sampler.update(torque_act=tuple(act), motor_speed=tuple(spd))
+        return
+    i = _CMD_WHEEL.get(name)
+    if i is not None:
+        cmd = list(sampler.latest.get("torque_cmd", (0.0,) * 4))
+        cmd[i] = s["TorqueReq"]
+        sampler.update(torque_cmd=tuple(cmd))
+        return
     if name == "VEH_IMU":
         sampler.update(yaw_rate=s["YawRate"], ay=s["Ay"], phi_dot=s["RollRate"])
     elif name == "VEH_CHASSIS":
@@ -143,17 +160,6 @@ def record_frame(sampler, name: str, s: dict) -> None:
         sampler.update(fz=(s["FzFL"], s["FzFR"], s["FzRL"], s["FzRR"]))
     elif name == "VEH_WHEEL_SPEEDS":
         sampler.update(wheel_speed=(s["WheelSpeedFL"], s["WheelSpeedFR"], s["WheelSpeedRL"], s["WheelSpeedRR"]))
-    elif name in STATUS:
-        i = STATUS.index(name)
-        act = list(sampler.latest.get("torque_act", (0.0,) * 4))
-        spd = list(sampler.latest.get("motor_speed", (0.0,) * 4))
-        act[i], spd[i] = s["TorqueAct"], s["MotorSpeed"]
-        sampler.update(torque_act=tuple(act), motor_speed=tuple(spd))
-    elif name in CMD:
-        i = CMD.index(name)
-        cmd = list(sampler.latest.get("torque_cmd", (0.0,) * 4))
-        cmd[i] = s["TorqueReq"]
-        sampler.update(torque_cmd=tuple(cmd))
     elif name == "CTRL_STATUS":
         sampler.update(mode=s["CtrlMode"], yaw_index=s["YawIndex"], roll_index=s["RollIndex"], ltr_pred=s["LtrPred"])
     elif name == "CTRL_TARGET":
