@@ -379,7 +379,7 @@ def _instrumented_parts(duration: float) -> dict:
 
     parts = {"controller": [(Controller, "step")], "plant": [(VehiclePlant, "step")],
              "inverter models": [(InverterModel, "step")],
-             "codec (encode, check/decode)": [(Codec, "encode"), (Receiver, "check")],
+             "codec (encode, check/decode)": [(Codec, "encode"), (Receiver, "_check")],
              "bus (send, recv)": [(lb.LocalBus, "send"), (can.BusABC, "recv")]}
     totals = {k: 0.0 for k in parts}
     saved = []
