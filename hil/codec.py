@@ -167,6 +167,27 @@ def schemes_from_dbc(db: Any) -> dict[str, E2EScheme]:
     return out
 
 
+def raw_range(sig: Any) -> tuple[int, int]:
+    """The integers an integer signal's bits can hold."""
+    return (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
+
+
+def signal_range(sig: Any, float_bound: float = math.inf) -> tuple[float, float]:
+    """Physical range a signal can carry: its raw range scaled (+-float_bound for a float
+    signal), narrowed by the DBC min/max."""
+    if sig.is_float:
+        lo, hi = -float_bound, float_bound
+    else:
+        raw_lo, raw_hi = raw_range(sig)
+        a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
+        lo, hi = min(a, b), max(a, b)
+    if sig.minimum is not None:
+        lo = max(lo, sig.minimum)
+    if sig.maximum is not None:
+        hi = min(hi, sig.maximum)
+    return lo, hi
+
+
 class _Field:
     """Raw bit access to one signal of a frame (Intel or Motorola), for counters and CRCs."""
 
@@ -197,6 +218,8 @@ class _Field:
 
 class _Msg:
     """Everything the codec precomputes for one message."""
+
+    raw_range = staticmethod(raw_range)  # for hil.fastcodec, which cannot import this module
 
     __slots__ = (
         "message", "name", "frame_id", "extended", "length", "cycle", "scheme", "signal_names",
@@ -235,16 +258,7 @@ class _Msg:
         for s in message.signals:
             if not s.scale:
                 raise HilError(f"DBC: signal {s.name} of {self.name} has scale 0 (no value could be encoded)")
-            raw_lo, raw_hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1)
-            if s.is_float:
-                raw_lo, raw_hi = -math.inf, math.inf
-            a, b = raw_lo * s.scale + s.offset, raw_hi * s.scale + s.offset
-            lo, hi = min(a, b), max(a, b)
-            if s.minimum is not None:
-                lo = max(lo, s.minimum)
-            if s.maximum is not None:
-                hi = min(hi, s.maximum)
-            self.limits[s.name] = (lo, hi)
+            self.limits[s.name] = signal_range(s)
             if s.choices:
                 self.choices[s.name] = {int(k): str(v) for k, v in s.choices.items()}
 

@@ -103,7 +103,7 @@ def encoder(info: Any) -> Callable[[dict, int], bytes | None] | None:
         conv = _inner(s.conversion)
         # representable and inside the DBC range: the general path would neither clamp nor refuse
         lo, hi = info.limits[s.name]
-        raw_lo, raw_hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed else (0, (1 << s.length) - 1)
+        raw_lo, raw_hi = info.raw_range(s)
         ns[f"LO{j}"], ns[f"HI{j}"] = lo, hi
         body.append(f"    x = values[{s.name!r}]")
         body.append(f"    if not LO{j} <= x <= HI{j}: return None")  # NaN and non-numbers fail here

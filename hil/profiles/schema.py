@@ -276,19 +276,10 @@ def _number(ctx: _Ctx, table: dict, key: str, path: tuple, default: float | None
 
 
 def _signal_range(sig) -> tuple[float, float]:
-    """Physical range a signal can carry: its raw range scaled, narrowed by the DBC min/max."""
-    if sig.is_float:
-        lo, hi = -3.4e38, 3.4e38
-    else:
-        raw_lo, raw_hi = ((-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed
-                          else (0, (1 << sig.length) - 1))
-        a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
-        lo, hi = min(a, b), max(a, b)
-    if sig.minimum is not None:
-        lo = max(lo, sig.minimum)
-    if sig.maximum is not None:
-        hi = min(hi, sig.maximum)
-    return lo, hi
+    """Physical range a signal can carry (a float signal: the float32 range)."""
+    from hil.codec import signal_range
+
+    return signal_range(sig, 3.4e38)
 
 
 class _Checker:
