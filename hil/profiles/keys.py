@@ -137,6 +137,14 @@ SECTIONS: dict[str, dict[str, tuple[str, str]]] = {
         "wait_state": ("string", "wait until every wheel reports this state"),
         "timeout_ms": ("number", "with wait_state: fail after this long"),
     },
+    "device": {
+        "model": ("string", "the device this profile talks to, for the vendor-faithful simulated inverters of a dry run and of `hil bench commission --dry-run`: `\"odrive\"`, `\"vesc\"`, `\"cascadia\"` (written from the vendor's documentation, independent of the profile: a wrong scale, sign, enable sequence shows as a failed start-up or commissioning), `\"yric\"`, `\"hx400\"` (the shipped profile of that protocol as the reference, CRC included); leave out for your own device: the generic simulator then speaks whatever the profile says (and says so)"),
+    },
+    "device.watchdog": {
+        "timeout_ms": ("number", "the device's own command timeout, ms: after this long without a valid command it drops its torque by itself (the last line of defence if the host dies)"),
+        "enabled_by_default": ("boolean", "whether the device ships with that watchdog on (ODrive: off; Cascadia, VESC: on)"),
+        "enabled": ("boolean", "whether it is on in *your* device's configuration (default: `enabled_by_default`); `hil bench --arm` refuses a device whose watchdog is not on, or not declared, unless `--accept-no-device-watchdog`"),
+    },
     "vectors[]": {
         "source": ("string", "where the frame comes from (manual section, log file): required"),
         "id": ("integer", "the raw frame ID"),

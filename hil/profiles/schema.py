@@ -67,7 +67,8 @@ STEP_ACTIONS = ("mode", "request", "send", "wait_ms", "wait_state")
 
 PROFILES_DIR_NAME = "profiles"
 PROFILE_KEYS = allowed("profile")
-TOP_KEYS = ("profile", "wheels", "command", "feedback", "messages", "startup", "shutdown", "reset", "vectors")
+TOP_KEYS = ("profile", "device", "wheels", "command", "feedback", "messages", "startup", "shutdown", "reset", "vectors")
+DEVICE_MODELS = ("odrive", "vesc", "cascadia", "yric", "hx400")  # vendor-faithful simulators (hil.simdevices)
 TORQUE_RANGE_TOL = 0.01  # a torque signal must carry +/- peak within 1 % (less: an error, a wrong scale)
 
 
@@ -267,6 +268,29 @@ class Step:
         return f"wait until every wheel reports {self.state} (timeout {self.timeout_s * 1e3:g} ms)"
 
 
+@dataclass(frozen=True)
+class Watchdog:
+    """[device.watchdog]: the device's own command timeout."""
+
+    timeout_s: float | None
+    enabled_by_default: bool | None
+    enabled: bool | None  # as configured on the user's device; None: as by default
+
+    @property
+    def active(self) -> bool:
+        """On in the user's device, as the profile declares it (unknown counts as off)."""
+        on = self.enabled if self.enabled is not None else self.enabled_by_default
+        return bool(on) and self.timeout_s is not None
+
+
+@dataclass(frozen=True)
+class Device:
+    """[device]: what the profile declares about the device itself (not about its frames)."""
+
+    model: str | None = None  # a key of hil.simdevices (vendor-faithful simulator); None: generic
+    watchdog: Watchdog | None = None  # None: not declared
+
+
 @dataclass
 class Profile:
     name: str
@@ -288,6 +312,7 @@ class Profile:
     excluded: tuple[str, ...] = ()  # DBC messages left out by [profile] include/exclude
     shared_bus: bool = True  # [profile] bus = "shared": our frames and the inverters' on one bus
     owners: dict = field(default_factory=dict)  # node-addressed copy -> the wheel indices it serves
+    device: Device = field(default_factory=Device)  # [device]: model, own watchdog
 
     @property
     def torque_measured(self) -> tuple[bool, bool, bool, bool]:
@@ -456,6 +481,7 @@ class _Checker:
         startup = self._sequence(doc, "startup", wheels)
         shutdown = self._sequence(doc, "shutdown", wheels)
         reset = self._sequence(doc, "reset", wheels)
+        device = self._device(doc)
         good = [w for w in wheels if w is not None]
         if not ctx.errors:  # (after a mapping error, missing signals would only repeat it)
             self._coverage(schemes, constants)
@@ -474,7 +500,7 @@ class _Checker:
             db=self.runtime_db, schemes=schemes, wheels=tuple(wheels), constants=constants,
             startup=startup, shutdown=shutdown, command_period=period, peak_torque=self.peak_torque,
             native=native, warnings=[], reset=reset, excluded=self.excluded, shared_bus=self.shared_bus,
-            owners={k: tuple(v) for k, v in self.owners.items()},
+            owners={k: tuple(v) for k, v in self.owners.items()}, device=device,
         )
         from hil.profiles.vectors import check_vectors
 
@@ -485,6 +511,48 @@ class _Checker:
         return prof_obj
 
     # -- pieces -------------------------------------------------------------------------------
+    def _device(self, doc: dict) -> Device:
+        """[device] model and [device.watchdog]."""
+        ctx = self.ctx
+        dev = _table(ctx, doc, "device", ())
+        if dev is None:
+            return Device()
+        _keys(ctx, dev, ("device",), allowed("device") + ("watchdog",))
+        model = None
+        try:
+            model = _get(ctx, dev, "model", ("device",), str, default=None)
+        except _Skip:
+            pass
+        if model is not None and model not in DEVICE_MODELS:
+            ctx.err(("device", "model"), f"unknown model {model!r}; known: {', '.join(DEVICE_MODELS)} "
+                                         "(leave it out for a device of your own)")
+            model = None
+        wd = _table(ctx, dev, "watchdog", ("device",))
+        watchdog = None
+        if wd is not None:
+            _keys(ctx, wd, ("device", "watchdog"), allowed("device.watchdog"))
+            timeout = by_default = enabled = None
+            try:
+                timeout = _number(ctx, wd, "timeout_ms", ("device", "watchdog"))
+                if timeout is not None and not (0 < timeout < 60_000):
+                    ctx.err(("device", "watchdog", "timeout_ms"), f"must be in (0, 60000) ms, not {timeout:g}")
+                    timeout = None
+            except _Skip:
+                pass
+            for key in ("enabled_by_default", "enabled"):
+                try:
+                    v = _get(ctx, wd, key, ("device", "watchdog"), bool, default=None)
+                except _Skip:
+                    v = None
+                if key == "enabled":
+                    enabled = v
+                else:
+                    by_default = v
+            if (enabled or (enabled is None and by_default)) and timeout is None:
+                ctx.err(("device", "watchdog"), "an enabled watchdog needs timeout_ms")
+            watchdog = Watchdog(timeout / 1e3 if timeout is not None else None, by_default, enabled)
+        return Device(model=model, watchdog=watchdog)
+
     def _load_dbc(self, rel: str):
         from hil.codec import load_dbc
 
