@@ -56,6 +56,7 @@ from hil import validate
 from hil.drivers import RealtimeDriver
 from hil.errors import HilError
 from hil.realtime import OFF
+from hil.simdevices import SimulatedInverters, simulated_inverters  # noqa: F401  (SimulatedInverters: its former place)
 
 
 @dataclass
@@ -250,28 +251,6 @@ class Bridge:
               file=self.out)
 
 
-class SimulatedInverters:
-    """Four simulated inverters speaking a profile, each node on its own bus object from
-    `bus_factory()`, stepped in real time by `step(t)` (a dry run, tests)."""
-
-    def __init__(self, port, bus_factory, tick: float, wheel_speed: float = 0.0) -> None:
-        from controller.params import DEFAULT
-        from hil.nodes.inverter_node import InverterNode
-        from sim_ecu.inverter import InverterConfig
-
-        cfg = InverterConfig(command_period=port.command_period)
-        board: dict = {}  # shared by the four simulated inverters (feedback frames of several wheels)
-        self.nodes = [InverterNode(i, bus_factory(), tick, DEFAULT.motor, cfg, lockstep=False, port=port,
-                                   wheel_speed=wheel_speed, board=board)
-                      for i in range(4)]
-        self.driver = RealtimeDriver(tick, self.nodes)  # stepped by the bench's own ticks
-        self.k = 0
-
-    def step(self, t: float) -> None:
-        self.driver.step_nodes(self.k, t)
-        self.k += 1
-
-
 def _listen_only(bus: can.BusABC) -> str:
     """Put the bench bus in listen-only (passive) mode where python-can supports it."""
     try:
@@ -368,8 +347,8 @@ class Bench:
             veh = VehicleNode(veh_v, cfg.tick, plant, driver, lockstep=False, port=port, inverter_bus=inv_v)
             sims = None
             if cfg.dry_run:
-                sims = SimulatedInverters(port, lambda: local("inverters"), cfg.tick,
-                                          wheel_speed=scenario.vx0 / self.params.vehicle.rw)
+                sims = simulated_inverters(port, lambda: local("inverters"), cfg.tick,
+                                           wheel_speed=scenario.vx0 / self.params.vehicle.rw)
             duration = cfg.duration if cfg.duration is not None else scenario.duration
             self.ctrl = ctrl
             self._banner(real, listen, log_path, duration)
