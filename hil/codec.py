@@ -44,6 +44,25 @@ from hil.e2e import J1850, CrcLayout, E2EScheme, crc8, schemes_from_dbc  # noqa:
 from hil.canfd import brs_of
 from hil.errors import HilError
 
+# `can.Message` is built with positional arguments on the encode path: keyword matching costs
+# python-can's constructor about a third of its time (2,200 of 7,100 instructions per frame,
+# benchmarks/codec_instructions.py). The order is python-can's own; checked here once, so a
+# python-can that changed it fails at import, not with frames carrying wrong fields.
+_MESSAGE_ORDER = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel",
+                  "dlc", "data", "is_fd", "is_rx", "bitrate_switch")
+
+
+def _check_message_order() -> None:
+    import inspect
+
+    got = tuple(inspect.signature(can.Message.__init__).parameters)[1:len(_MESSAGE_ORDER) + 1]
+    if got != _MESSAGE_ORDER:
+        raise ImportError(f"python-can's Message({', '.join(got)}) is not the order hil.codec builds frames in "
+                          f"({', '.join(_MESSAGE_ORDER)}); this python-can version is not supported")
+
+
+_check_message_order()
+
 __all__ = [
     "Codec",
     "CodecError",
@@ -465,8 +484,10 @@ class Encoder:
             if data is not None:  # a plain frame: exactly what the general path below gives
                 if info.counter is not None:
                     self._tx_counter[name] = (counter + 1) % scheme.counter_modulo
-                return can.Message(arbitration_id=info.frame_id, is_extended_id=info.extended, data=data,
-                                   dlc=info.length, timestamp=timestamp, is_fd=info.fd, bitrate_switch=info.brs)
+                # can.Message(timestamp, arbitration_id, is_extended_id, is_remote_frame,
+                #             is_error_frame, channel, dlc, data, is_fd, is_rx, bitrate_switch)
+                return can.Message(timestamp, info.frame_id, info.extended, False, False, None, info.length, data,
+                                   info.fd, True, info.brs)
         # numpy scalars as Python numbers: cantools refuses numpy integers for enum signals
         values = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in signals.items()}
         counter = 0
@@ -493,18 +514,12 @@ class Encoder:
                 ZeroDivisionError) as exc:
             raise CodecError(f"{name}: {' '.join(str(exc).split())}") from None
         if info.crc is not None:
-            data = info.crc.put(data, info.crc_of(data, counter))
+            data = info.crc.put(data, info.crc_layout.crc(data, counter))
         if scheme is not None and scheme.counter_signal is not None:
             self._tx_counter[name] = (counter + 1) % scheme.counter_modulo
-        return can.Message(
-            arbitration_id=info.frame_id,
-            is_extended_id=info.extended,
-            data=data,
-            dlc=info.length,
-            timestamp=timestamp,
-            is_fd=info.fd,
-            bitrate_switch=info.brs,
-        )
+        # positional, as on the fast path above (_MESSAGE_ORDER)
+        return can.Message(timestamp, info.frame_id, info.extended, False, False, None, info.length, data,
+                           info.fd, True, info.brs)
 
 
 class Codec(Encoder):
@@ -571,7 +586,7 @@ class FrameStatus(str, Enum):
 _OK, _IGNORED = FrameStatus.OK, FrameStatus.IGNORED
 
 
-@dataclass
+@dataclass(slots=True)
 class MessageStats:
     """Counters for one message (or the total over all)."""
 
@@ -614,7 +629,7 @@ class ReceiverStats:
 
 
 class _RxState:
-    __slots__ = ("last_time", "last_counter", "signals", "invalid", "good_streak", "corrupt", "stats", "sync")
+    __slots__ = ("last_time", "last_counter", "signals", "invalid", "good_streak", "corrupt", "stats", "sync", "timeout")
 
     def __init__(self) -> None:
         self.sync = 0  # good frames still to see before delivering again (after a sequence error)
@@ -623,8 +638,9 @@ class _RxState:
         self.last_counter: int | None = None
         self.signals: dict[str, float] | None = None
         self.invalid = False
-        self.good_streak = 0
+        self.good_streak = 0  # good frames in a row while invalid
         self.stats = MessageStats()
+        self.timeout: float | None = None  # the stale time (Receiver._timeout), here for the per-frame check
 
 
 class Receiver:
@@ -688,6 +704,8 @@ class Receiver:
     def _index(self) -> None:
         """(frame ID, extended) -> (message info, state) of the messages listened to."""
         infos = {n: self.protocol.spec(n) for n in self._state}
+        for n, rx in self._state.items():
+            rx.timeout = self._timeout[n]
         self._listened = {(i.frame_id, i.extended): (i, self._state[n]) for n, i in infos.items()}
 
     # -- per frame ------------------------------------------------------------------------
@@ -746,7 +764,7 @@ class Receiver:
                 self._error(rx)
                 return FrameStatus.DECODE, info, None, None
             counter = info.counter.get(data) if info.counter is not None else None
-            crc_ok = info.crc is None or info.crc.get(data) == info.crc_of(data, counter or 0)
+            crc_ok = info.crc is None or info.crc.get(data) == info.crc_layout.crc(data, counter or 0)
         if not crc_ok:
             st.crc_errors += 1
             rx.corrupt += 1
@@ -754,7 +772,7 @@ class Receiver:
             return FrameStatus.CRC, info, signals, counter
         if counter is not None:
             last = rx.last_counter
-            timeout = self._timeout[info.name]
+            timeout = rx.timeout
             # not stale (while resynchronising, the reference counter holds whatever the time)
             if last is not None and (rx.sync or timeout is None or now - rx.last_time <= timeout):
                 scheme = info.scheme
@@ -784,9 +802,10 @@ class Receiver:
         rx.corrupt = 0
         st.accepted += 1
         st.consecutive_errors = 0
-        rx.good_streak += 1
-        if rx.invalid and rx.good_streak >= self.recover_frames:
-            rx.invalid = False
+        if rx.invalid:
+            rx.good_streak += 1
+            if rx.good_streak >= self.recover_frames:
+                rx.invalid = False
         rx.last_time = now
         rx.signals = signals
         return _OK, info, signals, counter

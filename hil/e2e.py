@@ -63,7 +63,8 @@ def crc8(
 def crc8_register(data: bytes | bytearray | Sequence[int], poly: int = 0x1D, init: int = 0xFF,
                   refin: bool = False) -> int:
     """The CRC-8 register after `data` (before the output reflection and XOR): the table step
-    `crc = table[crc ^ byte]` that `crc8` and the generated code of `hil.fastcodec` share."""
+    `crc = table[crc ^ byte]` that `crc8`, `CrcLayout.crc` and the generated code of
+    `hil.fastcodec` share."""
     table = crc8_table(poly & 0xFF)
     crc = init & 0xFF
     if refin:
@@ -187,7 +188,7 @@ class CrcLayout:
     `crc_byte_masks`: per payload byte, the bits of the CRC signal (from the codec's bit field).
     """
 
-    __slots__ = ("scheme", "covered", "zero_masks", "runs", "static_did")
+    __slots__ = ("scheme", "covered", "zero_masks", "runs", "static_did", "_table")
 
     def __init__(self, scheme: E2EScheme, crc_byte_masks: bytes, length: int) -> None:
         self.scheme = scheme
@@ -204,6 +205,10 @@ class CrcLayout:
                 runs.append([i, i + 1])
         self.runs = tuple((a, b) for a, b in runs)
         self.static_did = scheme.static_data_id
+        # a plain table CRC-8 (every protocol of ours): `crc` steps `crc8_register` on this table
+        # directly instead of going through `scheme.compute` -> `crc8` (same function, fewer calls)
+        plain = scheme.checksum is None and not scheme.crc_reflect_in and not scheme.crc_reflect_out
+        self._table = crc8_table(scheme.crc_poly & 0xFF) if plain else None
 
     def covered_bytes(self, data: bytes, counter: int) -> bytes:
         """The bytes the CRC is computed over, data ID included, in order."""
@@ -227,7 +232,14 @@ class CrcLayout:
 
     def crc(self, data: bytes, counter: int) -> int:
         """The CRC a frame with this payload and counter must carry (the CRC field ignored)."""
-        return self.scheme.compute(self.covered_bytes(data, counter))
+        table = self._table
+        if table is None:
+            return self.scheme.compute(self.covered_bytes(data, counter))
+        scheme = self.scheme
+        c = scheme.crc_init & 0xFF
+        for b in self.covered_bytes(data, counter):  # crc8_register's table step, inline (one call
+            c = table[c ^ b]                         # fewer per frame; tests hold it to crc8)
+        return c ^ (scheme.crc_xor_out & 0xFF)
 
 
 # -- the DBC's own declaration: custom attributes ---------------------------------------------------
