@@ -62,10 +62,59 @@ class GenericInverters:
         self.k += 1
 
 
+    def report(self) -> str:
+        """One line: what each simulated inverter's own model last was (state, faults)."""
+        from controller.params import WHEELS
+
+        return "simulated inverters report: " + "; ".join(
+            f"{WHEELS[i]} {n.model.state.name}, faults 0x{int(n.model.faults):X}" for i, n in enumerate(self.nodes))
+
+
 SimulatedInverters = GenericInverters  # the former name (hil.bench.SimulatedInverters)
+
+
+class ReferenceInverters(GenericInverters):
+    """For our own protocols (`yric`, `yric-fd`) and HX-400: the generic inverters speaking the
+    SHIPPED profile of that protocol, whatever the user's profile says. A user profile that
+    departs from it on the wire (another CRC variant, data ID, counter, scale, frame ID) is then
+    answered by inverters that reject its frames (COMMAND_INVALID, watchdog), and the start-up
+    fails: as a real inverter of that protocol would."""
+
+    faithful = True
+
+    def __init__(self, port, bus_factory, tick: float, wheel_speed: float = 0.0, stand=None) -> None:
+        from hil.profiles.port import get_port
+
+        ref = get_port(reference_profile(port))
+        super().__init__(ref, bus_factory, tick, wheel_speed=wheel_speed, stand=stand)
+        self.device = port.profile.device.model
+        self.user_port = port
+        self.note = (f"simulated inverters: {self.device} (the shipped profile {ref.name} as the reference "
+                     f"device): frames that depart from it (CRC, data ID, counter, scale) are rejected")
+
+
+def reference_profile(port) -> str:
+    """The shipped profile a `yric` / `hx400` device is: the FD variant for a CAN FD profile."""
+    model = port.profile.device.model
+    if model == "yric":
+        return "yric-fd" if port.fd else "yric"
+    return model
+
+
+def _vendor_classes() -> dict:
+    from hil.simdevices.cascadia import CascadiaInverters
+    from hil.simdevices.odrive import OdriveInverters
+    from hil.simdevices.vesc import VescInverters
+
+    return {"odrive": OdriveInverters, "vesc": VescInverters, "cascadia": CascadiaInverters,
+            "yric": ReferenceInverters, "hx400": ReferenceInverters}
+
+
+MODELS = ("odrive", "vesc", "cascadia", "yric", "hx400")  # the [device] models with a faithful simulator
 
 
 def simulated_inverters(port, bus_factory, tick: float, *, wheel_speed: float = 0.0, stand=None):
     """The simulated inverters for `port`: vendor-faithful where the profile's `[device] model`
     names one, else generic (see the module docstring)."""
-    return GenericInverters(port, bus_factory, tick, wheel_speed=wheel_speed, stand=stand)
+    cls = _vendor_classes().get(port.profile.device.model, GenericInverters)
+    return cls(port, bus_factory, tick, wheel_speed=wheel_speed, stand=stand)
