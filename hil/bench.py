@@ -351,7 +351,7 @@ class Bench:
                                            wheel_speed=scenario.vx0 / self.params.vehicle.rw)
             duration = cfg.duration if cfg.duration is not None else scenario.duration
             self.ctrl = ctrl
-            self._banner(real, listen, log_path, duration)
+            self._banner(real, listen, log_path, duration, sims)
             return self._loop(ctrl, veh, sims, bridge, veh_sniff, writer, log_path, listen, duration, bench_channel)
         finally:
             if writer is not None:
@@ -362,7 +362,7 @@ class Bench:
                 except Exception:
                     pass
 
-    def _banner(self, real, listen: str, log_path, duration: float) -> None:
+    def _banner(self, real, listen: str, log_path, duration: float, sims=None) -> None:
         cfg, port = self.cfg, self.port
         mode = ("ARMED" if cfg.arm else "not armed: inverters kept disabled, zero torque")
         if cfg.dry_run:
@@ -372,6 +372,8 @@ class Bench:
                   f"({getattr(real, 'channel_info', '')}); {mode}")
         if cfg.dry_run:
             self._say(f"bench: {listen}; simulated {port.name} inverters answer in-process")
+            if sims is not None:
+                self._say(f"bench: {sims.note}")
         for line in self.periods.summary_lines():
             self._say(f"bench: {line}")
         self._say(f"bench: torque limit {self.max_torque:g} N*m, rate limit {self.max_rate:g} N*m/s "
@@ -478,6 +480,10 @@ class Bench:
                         reason, fault, stop_t, zero_t = ctrl.trip_reason, True, t, time.perf_counter() - t0
                         seq_logged = 0
                         self._say(f"bench: t={t:8.3f} s  STOP: {reason}; zero torque sent")
+                        if sims is not None and ctrl.startup_failed is not None and hasattr(sims, "report"):
+                            # what the simulated devices themselves last reported, beside the
+                            # profile's reading of it (the wait that failed)
+                            self._say(f"bench: {sims.report()}")
                     elif ctrl.started_at is not None and t - ctrl.started_at >= duration - 1e-9:
                         decide("end of the scenario", False)
                 else:
