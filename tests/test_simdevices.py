@@ -244,6 +244,20 @@ def test_hx400_with_another_crc_data_id_is_rejected_by_the_reference_device(tmp_
     assert generic.sequence.done and all(n.model.invalid_commands == 0 for n in generic.sims.nodes)
 
 
+def test_hx400_with_another_crc_init_on_the_state_requests_never_reaches_closed_loop(tmp_path):
+    """HX_SET_STATE with CRC init 0xFF instead of 0x00: the reference device rejects every state
+    request, so CLOSED_LOOP is never entered; the generic simulator checks the CRC the profile's
+    way and lets it pass."""
+    old = ('constants = { RequestKey = 0xA5 }\ne2e = { preset = "crc8", counter = "Counter", counter_modulo = 15, '
+           'crc = "Crc", poly = 0x31, init = 0x00')
+    p = profile_copy(tmp_path, "hx400", [(old, old.replace("init = 0x00", "init = 0xFF"))], vectors=False)
+    vendor = run(p)
+    generic = run(p, sims=GenericInverters)
+    assert vendor.sequence.failed is not None and "did not report ENABLED" in vendor.sequence.failed
+    assert motor_torques(vendor) == [0.0] * 4
+    assert generic.sequence.done and motor_torques(generic) == pytest.approx(TORQUES, abs=1e-6)
+
+
 # -- the vendor watchdogs --------------------------------------------------------------------
 def _heartbeats(rig: Rig, node: int) -> list[tuple[float, int, int]]:
     return [(m.timestamp, *struct.unpack_from("<IB", m.data)) for m in rig.frames
@@ -319,3 +333,22 @@ def test_vesc_releases_the_current_after_its_timeout():
     assert motor_torques(rig) == [0.0] * 4
     status = [m for m in rig.frames if m.is_extended_id and m.arbitration_id == 9 << 8 | 21]
     assert struct.unpack_from(">h", status[-1].data, 4)[0] == 0  # STATUS: motor current 0 A
+
+
+def test_odrive_over_speed_drops_the_axis_to_idle_with_controller_failed():
+    """The motor past 1.2 x Table 2's peak speed (1200 r/min = 125.7 rad/s): the model trips, the
+    axis drops to IDLE with CONTROLLER_FAILED (0x200) in its heartbeat, and refuses closed loop
+    while the error stands; Clear_Errors clears it once the speed is back."""
+    rig = Rig("odrive", wheel_speed=130.0)
+    try:
+        assert not rig.start()
+        assert all(n.state == 1 and n.error & 0x200 for n in rig.sims.nodes)
+        assert all(_heartbeats(rig, i)[-1][1:] == (0x200, 1) for i in range(4))
+        assert all(f.state == "FAULT" for f in rig.feedback)
+        rig.sims.wheel_speed = 10.0
+        for i in range(4):
+            rig.send(f"Clear_Errors_N{i}", {})
+        rig.run(0.01)
+        assert all(n.error == 0 and n.state == 1 for n in rig.sims.nodes)
+    finally:
+        rig.close()

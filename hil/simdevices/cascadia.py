@@ -178,4 +178,5 @@ class CascadiaInverters(VendorInverters):
     device_cls = CascadiaInverter
     mounting = MOUNTING
     source = "Cascadia Motion CAN protocol"
-    default_watchdog = Watchdog(timeout_s=1.0, enabled_by_default=True, enabled=None)  # as dbc/profiles/cascadia.toml
+    # as dbc/profiles/cascadia.toml
+    default_watchdog = Watchdog(timeout_s=1.0, enabled_by_default=True, enabled=None)

@@ -107,14 +107,19 @@ class VendorDevice:
             enabled, ref = False, 0.0
         mode = InverterMode.ENABLE if enabled else InverterMode.OFF
         model = self.model
-        if model.state is InverterState.FAULT:  # a trip the device has taken over: clear it in the model
-            model.on_command(now, 0.0, InverterMode.RESET, valid=True)
         if enabled and model.state is InverterState.OFF:  # the power stage: disabled first (OFF -> READY)
             model.on_command(now, 0.0, InverterMode.OFF, valid=True)
         model.on_command(now, ref if enabled else 0.0, mode, valid=True)
+        was_fault = model.state is InverterState.FAULT
         model.step(dt, now, motor_speed)
         if model.state is InverterState.FAULT:
-            self.on_model_fault(model.faults)
+            # The device latches the trip in its own terms (its error word, its fault state); the
+            # model's power stage is reset at once (at this speed) and stays tripped only while
+            # the cause lasts, so clearing the device's error is all a master has to do.
+            faults = model.faults
+            model.on_command(now, 0.0, InverterMode.RESET, valid=True)
+            if not was_fault or model.state is InverterState.FAULT:
+                self.on_model_fault(faults)
         for msg in self.transmit(now):
             self._send(msg)
 

@@ -163,4 +163,5 @@ class OdriveInverters(VendorInverters):
     device_cls = OdriveAxis
     mounting = MOUNTING
     source = "ODrive firmware 0.5 CANSimple"
-    default_watchdog = Watchdog(timeout_s=0.0, enabled_by_default=False, enabled=None)  # axis.hpp: watchdog_timeout 0.0, enable_watchdog false
+    # axis.hpp: watchdog_timeout 0.0, enable_watchdog false
+    default_watchdog = Watchdog(timeout_s=0.0, enabled_by_default=False, enabled=None)

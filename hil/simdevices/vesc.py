@@ -109,4 +109,5 @@ class VescInverters(VendorInverters):
     device_cls = VescController
     mounting = MOUNTING
     source = "VESC bldc firmware comm_can.c / timeout.c"
-    default_watchdog = Watchdog(timeout_s=1.0, enabled_by_default=True, enabled=None)  # appconf_default.h: APPCONF_TIMEOUT_MSEC 1000
+    # appconf_default.h: APPCONF_TIMEOUT_MSEC 1000
+    default_watchdog = Watchdog(timeout_s=1.0, enabled_by_default=True, enabled=None)
