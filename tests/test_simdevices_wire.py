@@ -143,3 +143,33 @@ def test_cascadia_command_timeout_fault_word_is_the_documented_frame(wire):
     w.run(0.01)
     assert w.sims.nodes[3].run_fault == 0 and w.sims.nodes[3].vsm == 5  # the disabled command released the lockout
     assert w.last(0x3C2)[:3] == bytes.fromhex("14 00 01")  # the parameter response: write success
+
+
+@pytest.mark.parametrize("cls, profile, ids, extended", [
+    (OdriveInverters, "odrive", [n << 5 | c for n in range(4) for c in range(32)], False),
+    (VescInverters, "vesc", [c << 8 | v for v in range(21, 25) for c in range(64)], True),
+    (CascadiaInverters, "cascadia", [b + o for o in (0, 0x100, 0x200, 0x300) for b in range(0x0A0, 0x0D0)], False),
+])
+def test_short_frames_to_every_command_id_are_ignored_and_counted_never_a_crash(wire, cls, profile, ids, extended):
+    """Hostile input: every command ID of every device, 0 to 3 data bytes (shorter than any
+    payload the simulators decode). Nothing is enabled, no torque, the frames counted."""
+    w = wire(cls, profile)
+    for fid in ids:
+        for n in range(4):
+            w.send(fid, "FF" * n, extended=extended)
+        w.run(0.001)
+    w.run(0.01)
+    assert all(d.model.torque == 0.0 for d in w.sims.nodes)
+    assert sum(d.ignored_frames for d in w.sims.nodes) > 0
+
+
+def test_a_nan_torque_set_point_gives_no_torque(wire):
+    w = wire(OdriveInverters, "odrive")
+    w.send(0x00B, "01 00 00 00 01 00 00 00")
+    w.send(0x007, "08 00 00 00")
+    w.send(0x00E, "00 00 C0 3F")  # 1.5 N*m
+    w.run(0.05)
+    assert w.sims.nodes[0].model.torque == pytest.approx(1.5)
+    w.send(0x00E, "00 00 C0 7F")  # NaN
+    w.run(0.1)
+    assert w.sims.nodes[0].model.torque == 0.0
