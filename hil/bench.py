@@ -261,6 +261,8 @@ def _listen_only(bus: can.BusABC) -> str:
 
 
 class Bench:
+    tag = "bench"  # the prefix of every printed line
+
     def __init__(self, cfg: BenchConfig) -> None:
         from controller.params import DEFAULT
         from hil.session import resolve
@@ -293,11 +295,45 @@ class Bench:
     def _say(self, text: str) -> None:
         print(text, file=self.out, flush=True)
 
+    require_commissioning = True  # a closed-loop --arm needs a commissioning pass on this bus
+
+    def arming_refusals(self, *, accept_no_device_watchdog: bool = False, skip_commission: bool = False,
+                        state_dir=None) -> list[str]:
+        """What an `--arm` on a real bus refuses (one line each), the overrides given left out:
+        no active device watchdog (`device_watchdog_refusal`), no commissioning pass of this
+        profile on this bus (`hil.commission.commissioning_refusal`; not for commissioning
+        itself). Empty when not armed."""
+        if not self.cfg.arm:
+            return []
+        out = []
+        if not accept_no_device_watchdog:
+            why = device_watchdog_refusal(self.port)
+            if why:
+                out.append(why)
+        if self.require_commissioning and not skip_commission:
+            from hil.commission import commissioning_refusal
+
+            why = commissioning_refusal(self.cfg, self.port, state_dir)
+            if why:
+                out.append(why)
+        return out
+
+    def check_arming(self, **kw) -> None:
+        """`arming_refusals`: the first one raised (a HilError: one line, exit 2) on a real bus; in a
+        dry run nothing is armed, so each is printed as "a real --arm would refuse: ..." and the
+        run goes on."""
+        refusals = self.arming_refusals(**kw)
+        if not refusals:
+            return
+        if self.cfg.dry_run:
+            for why in refusals:
+                self._say(f"{self.tag}: a real --arm would refuse: {why}")
+            return
+        raise HilError(refusals[0])
+
     def run(self) -> BenchResult:
         from hil.bus import open_bus, parse_bus_spec
         from hil.logio import open_log_writer
-        from hil.nodes.controller_node import ControllerNode
-        from hil.nodes.vehicle_node import VehicleNode
         from hil.profiles.sequence import CommandGate
 
         cfg, port = self.cfg, self.port
@@ -335,24 +371,13 @@ class Bench:
                 if sch is not None:
                     quiet |= {(name, sch.counter_signal), (name, sch.crc_signal)}
             bridge.quiet = frozenset(quiet)
-            scenario, plant, driver = self.session.world()
-            ccfg = self.session.controller
-            gate = CommandGate(armed=cfg.arm, max_torque=self.max_torque, max_rate=self.max_rate, period=ccfg.period)
-            # Not armed: the inverters are never enabled (no start-up sequence: mode OFF, zero torque),
-            # except in a dry run, which rehearses the whole handshake against the simulated
-            # inverters (the gate stays closed: zero torque; nothing is sent).
-            ctrl = ControllerNode(veh_c, cfg.tick, self.params, ccfg, lockstep=False, port=port,
-                                  inverter_bus=inv_c, gate=gate, stop_on_feedback_loss=True,
-                                  startup_steps=None if (cfg.arm or cfg.dry_run) else ())
-            veh = VehicleNode(veh_v, cfg.tick, plant, driver, lockstep=False, port=port, inverter_bus=inv_v)
-            sims = None
-            if cfg.dry_run:
-                sims = simulated_inverters(port, lambda: local("inverters"), cfg.tick,
-                                           wheel_speed=scenario.vx0 / self.params.vehicle.rw)
-            duration = cfg.duration if cfg.duration is not None else scenario.duration
+            gate = CommandGate(armed=cfg.arm, max_torque=self.max_torque, max_rate=self.max_rate,
+                               period=self.session.controller.period)
+            ctrl, others, sims, duration = self._nodes(local, veh_c, veh_v, inv_c, inv_v, gate)
             self.ctrl = ctrl
+            self.sims = sims
             self._banner(real, listen, log_path, duration)
-            return self._loop(ctrl, veh, sims, bridge, veh_sniff, writer, log_path, listen, duration, bench_channel)
+            return self._loop(ctrl, others, sims, bridge, veh_sniff, writer, log_path, listen, duration, bench_channel)
         finally:
             if writer is not None:
                 writer.stop()
@@ -362,23 +387,55 @@ class Bench:
                 except Exception:
                     pass
 
+    def _nodes(self, local, veh_c, veh_v, inv_c, inv_v, gate):
+        """The nodes of the run: (the controller node, the other nodes stepped before it, the
+        simulated inverters of a dry run or None, the duration after the start-up, s).
+        `hil.commission.Commission` puts its torque-step node here instead."""
+        from hil.nodes.controller_node import ControllerNode
+        from hil.nodes.vehicle_node import VehicleNode
+
+        cfg, port = self.cfg, self.port
+        scenario, plant, driver = self.session.world()
+        # Not armed: the inverters are never enabled (no start-up sequence: mode OFF, zero torque),
+        # except in a dry run, which rehearses the whole handshake against the simulated
+        # inverters (the gate stays closed: zero torque; nothing is sent).
+        ctrl = ControllerNode(veh_c, cfg.tick, self.params, self.session.controller, lockstep=False, port=port,
+                              inverter_bus=inv_c, gate=gate, stop_on_feedback_loss=True,
+                              startup_steps=None if (cfg.arm or cfg.dry_run) else ())
+        veh = VehicleNode(veh_v, cfg.tick, plant, driver, lockstep=False, port=port, inverter_bus=inv_v)
+        sims = None
+        if cfg.dry_run:
+            sims = simulated_inverters(port, lambda: local("inverters"), cfg.tick,
+                                       wheel_speed=scenario.vx0 / self.params.vehicle.rw)
+        duration = cfg.duration if cfg.duration is not None else scenario.duration
+        return ctrl, (veh,), sims, duration
+
+    def _finished(self, ctrl, t: float, duration: float) -> str | None:
+        """The reason of a normal end at bench time t, or None to go on."""
+        if ctrl.started_at is not None and t - ctrl.started_at >= duration - 1e-9:
+            return "end of the scenario"
+        return None
+
+    def _report(self, t: float) -> None:
+        """Called every tick after the frames went out (`Commission` prints its steps here)."""
+
     def _banner(self, real, listen: str, log_path, duration: float) -> None:
         cfg, port = self.cfg, self.port
         mode = ("ARMED" if cfg.arm else "not armed: inverters kept disabled, zero torque")
         if cfg.dry_run:
             mode = "DRY RUN, nothing is sent; " + ("ARMED" if cfg.arm else
                                                    "not armed: the start-up handshake is rehearsed, zero torque")
-        self._say(f"bench: profile {port.name} on {cfg.bus or 'python-can configuration'} "
+        self._say(f"{self.tag}: profile {port.name} on {cfg.bus or 'python-can configuration'} "
                   f"({getattr(real, 'channel_info', '')}); {mode}")
         if cfg.dry_run:
-            self._say(f"bench: {listen}; simulated {port.name} inverters answer in-process")
+            self._say(f"{self.tag}: {listen}; simulated {port.name} inverters answer in-process")
         for line in self.periods.summary_lines():
-            self._say(f"bench: {line}")
-        self._say(f"bench: torque limit {self.max_torque:g} N*m, rate limit {self.max_rate:g} N*m/s "
+            self._say(f"{self.tag}: {line}")
+        self._say(f"{self.tag}: torque limit {self.max_torque:g} N*m, rate limit {self.max_rate:g} N*m/s "
                   f"(peak {port.peak_torque:g} N*m); scenario {cfg.scenario} at {cfg.speed_kmh:g} km/h for "
                   f"{duration:g} s after the start-up; log {log_path or '(none)'}")
 
-    def _loop(self, ctrl, veh, sims, bridge, veh_sniff, writer, log_path, listen, duration, bench_channel) -> BenchResult:
+    def _loop(self, ctrl, others, sims, bridge, veh_sniff, writer, log_path, listen, duration, bench_channel) -> BenchResult:
         cfg = self.cfg
         tick = cfg.tick
         stop = _Stop()
@@ -415,7 +472,7 @@ class Bench:
             log = ctrl.sequence.log
             while seq_logged < len(log):
                 at, what = log[seq_logged]
-                self._say(f"bench: t={at:8.3f} s  {ctrl.sequence.name}: {what}")
+                self._say(f"{self.tag}: t={at:8.3f} s  {ctrl.sequence.name}: {what}")
                 seq_logged += 1
 
         trip_k = -1
@@ -430,7 +487,7 @@ class Bench:
             bridge.pump_out(t, force_print=True)  # the zero-torque frames leave in this tick
             zero_t = time.perf_counter() - t0
             seq_logged = 0
-            self._say(f"bench: t={t:8.3f} s  STOP: {r}; zero torque sent")
+            self._say(f"{self.tag}: t={t:8.3f} s  STOP: {r}; zero torque sent")
 
         def on_missed(k_next: int, skip: int, lag: float, now: float) -> None:
             nonlocal recent, k, t
@@ -447,7 +504,7 @@ class Bench:
         self.driver = driver
         rt = driver.apply_realtime()  # before t0: locking the memory takes tens of ms
         if policy.enabled:
-            self._say(f"bench: {rt.note()}")
+            self._say(f"{self.tag}: {rt.note()}")
         t0 = time.perf_counter()
         bridge.t0 = t0
         self.t0 = t0  # perf_counter() of the bench clock's zero
@@ -459,12 +516,13 @@ class Bench:
                 if sims is not None:
                     sims.step(t)
                 if reason is None:
-                    driver.step_nodes(k, t, (veh, ctrl))
+                    driver.step_nodes(k, t, others + (ctrl,))
                 else:
                     # stopping: the vehicle no longer matters; the controller only runs its
                     # shutdown sequence on the feedback, zero torque
-                    veh.now = t
-                    veh.drain()
+                    for node in others:
+                        node.now = t
+                        node.drain()
                     ctrl.now = t
                     ctrl.drain()
                     # the shutdown sequence: from the next command period on
@@ -473,30 +531,33 @@ class Bench:
                 log_vehicle()
                 max_abs = max(max_abs, max(abs(x) for x in ctrl.sent_torques))
                 report_sequence()
+                self._report(t)
                 if reason is None:
                     if ctrl.trip_reason is not None:  # start-up failed or feedback lost
                         reason, fault, stop_t, zero_t = ctrl.trip_reason, True, t, time.perf_counter() - t0
                         seq_logged = 0
-                        self._say(f"bench: t={t:8.3f} s  STOP: {reason}; zero torque sent")
-                    elif ctrl.started_at is not None and t - ctrl.started_at >= duration - 1e-9:
-                        decide("end of the scenario", False)
+                        self._say(f"{self.tag}: t={t:8.3f} s  STOP: {reason}; zero torque sent")
+                    else:
+                        end = self._finished(ctrl, t, duration)
+                        if end is not None:
+                            decide(end, False)
                 else:
                     if ctrl.shutdown_complete:
                         off_t = t
                         break
                     if t - stop_t > shutdown_budget:
-                        self._say("bench: the shutdown sequence did not finish in time")
+                        self._say(f"{self.tag}: the shutdown sequence did not finish in time")
                         break
         except Exception as exc:  # a crash inside the loop: zero torque, then the shutdown sequence
             crash = f"crash: {type(exc).__name__}: {exc}"
-            self._say(f"bench: {crash}")
+            self._say(f"{self.tag}: {crash}")
             try:
                 if reason is None:
                     decide(crash, True)
                 self._drain_shutdown(ctrl, sims, bridge, t0, tick, shutdown_budget)
                 off_t = time.perf_counter() - t0
             except Exception as exc2:
-                self._say(f"bench: could not complete the shutdown after the crash: {type(exc2).__name__}: {exc2}")
+                self._say(f"{self.tag}: could not complete the shutdown after the crash: {type(exc2).__name__}: {exc2}")
             reason, fault = reason or crash, True
         finally:
             driver.restore_realtime(measure=policy.enabled)  # one full collection after the loop: its garbage counted
@@ -533,23 +594,53 @@ class Bench:
 
     def _summary(self, res: BenchResult, stop: _Stop) -> None:
         sent = ", ".join(f"{n} x{c}" for n, c in sorted(res.sent.items()))
-        self._say(f"bench: stopped: {res.reason}")
+        self._say(f"{self.tag}: stopped: {res.reason}")
         if res.signal_t is not None and res.zero_t is not None:
-            self._say(f"bench: signal at t={res.signal_t:.4f} s, zero torque {1e3 * (res.zero_t - res.signal_t):.2f} ms later "
+            self._say(f"{self.tag}: signal at t={res.signal_t:.4f} s, zero torque {1e3 * (res.zero_t - res.signal_t):.2f} ms later "
                       f"(command period {self.port.command_period * 1e3:g} ms)")
         if res.zero_t is not None and res.stop_t is not None:
-            self._say(f"bench: zero torque at t={res.zero_t:.4f} s (stop decided at t={res.stop_t:.3f} s); "
+            self._say(f"{self.tag}: zero torque at t={res.zero_t:.4f} s (stop decided at t={res.stop_t:.3f} s); "
                       f"shutdown sequence {'failed: ' + res.shutdown_failed if res.shutdown_failed else 'complete'}"
                       + (f" at t={res.off_t:.3f} s" if res.off_t is not None else ""))
-        self._say(f"bench: {'would have sent' if self.cfg.dry_run else 'sent'}: {sent or 'nothing'}")
-        self._say(f"bench: max |torque| commanded {res.max_abs_torque_sent:.2f} N*m (limit {self.max_torque:g}); "
+        self._say(f"{self.tag}: {'would have sent' if self.cfg.dry_run else 'sent'}: {sent or 'nothing'}")
+        self._say(f"{self.tag}: max |torque| commanded {res.max_abs_torque_sent:.2f} N*m (limit {self.max_torque:g}); "
                   f"gate limited {res.gate_limited_steps} command periods; {res.missed_ticks} missed ticks; "
                   f"{res.frames_logged} frames logged" + (f" to {res.log}" if res.log else ""))
         if res.gc:
-            self._say(f"bench: {res.gc}")
+            self._say(f"{self.tag}: {res.gc}")
 
 
 RAISE_TORQUE_FRACTION = 0.25  # a torque limit above this fraction of the peak needs intent
+
+# What to set on a device whose own command watchdog is off, by [device] model.
+WATCHDOG_HINTS = {
+    "odrive": "on the ODrive set axis.config.enable_watchdog = True and axis.config.watchdog_timeout (s, e.g. 0.1), "
+              "and feed it (our cyclic set-points do)",
+    "vesc": "in VESC Tool set App Settings > General > Timeout (app_conf timeout_msec, e.g. 100 ms)",
+    "cascadia": "on the Cascadia inverter keep the CAN command message timeout (CAN Timeout parameter) enabled",
+}
+
+
+def device_watchdog_refusal(port) -> str | None:
+    """Why armed torque must not go to this device, or None: the profile does not declare the
+    device's own command watchdog active (`[device] watchdog` missing, or not enabled in the
+    user's device). Without it, torque stays on the last command if this process stops sending."""
+    wd = port.profile.device.watchdog
+    model = port.profile.device.model
+    if wd is not None and wd.active:
+        return None
+    if wd is None:
+        what = "declares no device watchdog ([device] watchdog missing)"
+    elif wd.timeout_s is None:
+        what = "declares the device watchdog without its timeout (timeout_ms)"
+    else:
+        what = (f"declares the device's own watchdog off (enabled_by_default = "
+                f"{str(wd.enabled_by_default).lower()}, enabled {'= false' if wd.enabled is False else 'not set'})")
+    device = WATCHDOG_HINTS.get(model or "", "enable the device's own command timeout (see its manual)")
+    timeout = f"{wd.timeout_s * 1e3:g}" if wd is not None and wd.timeout_s else "N"
+    return (f"profile {port.name} {what}: the device would hold its last torque if the bench stopped sending; "
+            f"{device}, then declare it in the profile: [device] watchdog = {{ timeout_ms = {timeout}, enabled = true }}; "
+            "or give --accept-no-device-watchdog")
 
 
 def confirm_raised_limits(bench: Bench, yes: bool, stdin=None, prompt_to=None) -> None:
@@ -576,7 +667,7 @@ def confirm_raised_limits(bench: Bench, yes: bool, stdin=None, prompt_to=None) -
     if not tty:
         raise HilError(f"{what}: no terminal to confirm it on; give --yes to raise the limits")
     for opt, v, unit, why in raised:
-        print(f"bench: {opt} {v:g} {unit} is {why}.\nbench: type the limit ({v:g}) to confirm: ",
+        print(f"{bench.tag}: {opt} {v:g} {unit} is {why}.\n{bench.tag}: type the limit ({v:g}) to confirm: ",
               end="", file=prompt_to, flush=True)
         answer = stdin.readline()
         try:

@@ -191,6 +191,9 @@ RANGES = {
     "tolerance": Num(0.0, None),
     "count": Num(0, None, integer=True),
     "bitrate": Num(1, 20_000_000, "bit/s", integer=True),
+    "step_fraction": Num(0.0, 1.0, "of the peak torque", lo_open=True),  # hil bench commission
+    "step_s": Num(0.0, 10.0, "s", lo_open=True),
+    "wheel_inertia": Num(0.0, 1000.0, "kg*m^2", lo_open=True),
 }
 
 
@@ -529,6 +532,13 @@ def bench_config(cfg: Any) -> None:
         _config_number(cfg.max_torque, "torque_nm", "--max-torque")
     if cfg.max_torque_rate is not None:
         _config_number(cfg.max_torque_rate, "torque_rate_nmps", "--max-torque-rate")
+
+
+def commission_config(cfg: Any) -> None:
+    """The numbers of a `hil.commission.CommissionConfig` beyond the bench's."""
+    _config_number(cfg.step_fraction, "step_fraction", "--step-fraction")
+    _config_number(cfg.step_s, "step_s", "--step-s")
+    _config_number(cfg.wheel_inertia, "wheel_inertia", "--wheel-inertia")
 
 
 def simulated_time(lockstep: bool, processes: bool, k: int, n_steps: int, tick: float, error: str | None,
