@@ -70,7 +70,7 @@ WHEEL_INERTIA = 1.2  # kg*m^2, as sim_ecu.vehicle.VehicleParams.wheel_inertia
 TORQUE_TOL = 0.2  # reported torque within +/- 20 % of the commanded
 SPEED_BAND = (0.6, 1.4)  # measured / expected speed change
 STILL_FRACTION = 0.1  # another wheel "stayed still": changed less than this x the expected change
-TURNED_FRACTION = 0.5  # on the stand, the stepped wheel turned at least this x the expected change
+TURNED_FRACTION = 0.2  # on the stand, the stepped wheel "turned": at least this x the expected change
 WHEEL_NAMES = {"FL": "front left", "FR": "front right", "RL": "rear left", "RR": "rear right"}
 STATE_FILE = "commissioning.json"
 
@@ -185,11 +185,24 @@ class CommissionNode(ControllerNode):
         self.schedule = schedule
         self.stand = stand
         self.samples: list[Sample] = []
+        self.steps_started = False
 
     def step(self, now: float, dt: float) -> None:
         if not self.due(self._cmd0):
             return
-        torques = self.schedule.torques(now) if self.phase == "running" else ZERO
+        torques = ZERO
+        if self.phase == "running":
+            # Any doubt, zero torque: the steps begin once every wheel reports ENABLED without a
+            # fault; a wheel that stops doing so afterwards stops the run.
+            avail = self._wheel_available()
+            if all(avail):
+                self.steps_started = True
+                torques = self.schedule.torques(now)
+            elif self.steps_started:
+                bad = ", ".join(f"{w.wheel} ({fb.state}, faults {fb.faults:#x})"
+                                for w, fb, ok in zip(self.port.wheels, self.feedback, avail) if not ok)
+                self.trip(f"{bad} not available during the torque steps")
+                return
         self._command_cycle(now, torques)
         if self.started_at is not None and self.phase == "running":
             fb = self.feedback
@@ -290,6 +303,10 @@ def evaluate(samples: list[Sample], segments: list[Segment], names, *, period: f
             if witness == "stand":
                 if abs(stand) < TURNED_FRACTION * abs(expected):
                     turned = False
+                elif expected and _sign(stand) == _sign(cmd) and not (SPEED_BAND[0] <= stand / expected <= SPEED_BAND[1]):
+                    row.reasons.append(f"on the stand the wheel's speed changed {stand:+.3g} rad/s, {stand / expected:.2f} x "
+                                       f"the {expected:+.3g} rad/s expected (band {SPEED_BAND[0]:g}...{SPEED_BAND[1]:g}): "
+                                       "the torque reaching the wheel is not the torque commanded (a torque scale)")
         # mapping
         if moved:
             row.reasons.append(", ".join(f"{names[o]} reported {d:.3g} rad/s" for o, d in moved.items())

@@ -158,7 +158,7 @@ def test_armed_bench_against_inverters_in_another_process(relay, tmp_path):
         th.start()
         log = tmp_path / "bench.log"
         bench = subprocess.run(
-            [sys.executable, "-m", "hil", "bench", "--profile", profile, "--bus", "socketcand:can0", "--arm",
+            [sys.executable, "-m", "hil", "bench", "--profile", profile, "--bus", "socketcand:can0", "--arm", "--skip-commission",
              "--controller", "off", "--duration", "0.6", "--max-torque", "20", "--log", str(log),
              "--max-missed", "200", "--max-gap", "200"],
             capture_output=True, text=True, env=env, timeout=120)
