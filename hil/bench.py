@@ -38,6 +38,14 @@ Safety by construction:
   start-up): zero torque is sent in that same tick, then the shutdown sequence runs; the reason
   is printed. The exit status is 0 for a normal end or a signal, 1 for a fault stop.
 - Every frame of both buses is logged (`--log`, default `bench-YYYYmmdd-HHMMSS.log`).
+- `--arm` on a real bus (`Bench.check_arming`, called by the command before the run) is refused,
+  one line, for a device whose own watchdog the profile does not declare active
+  (`device_watchdog_refusal`; `--accept-no-device-watchdog`) and for a profile that has not
+  passed `hil bench commission` on this bus (`hil.commission.commissioning_refusal`;
+  `--skip-commission`). A dry run prints what a real `--arm` would refuse and goes on.
+
+`hil.commission.Commission` is a `Bench` with the controller replaced by torque steps: it
+overrides `_nodes` (the nodes of the run), `_finished` (the normal end), `_report` and `_banner`.
 """
 
 from __future__ import annotations

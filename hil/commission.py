@@ -18,6 +18,9 @@ torque signal declared unsigned in a DBC, a wrong offset (signal = T * scale + o
 sign applied to the command but not to the feedback show only as an asymmetry between the two
 steps; it also brings the wheel back to rest before the next one.
 
+The steps begin once every wheel reports ENABLED without a fault; a wheel that stops doing so
+stops the run (zero torque, then the shutdown sequence), as lost feedback does.
+
 The checks per wheel and step (`evaluate`), each against something the profile does not decide:
 
 - scale: the reported torque (torque feedback, or current x the torque constant), averaged over
@@ -30,6 +33,8 @@ The checks per wheel and step (`evaluate`), each against something the profile d
   is a factor 9.5, a wrong torque scale a factor 2 or more);
 - mapping: every other wheel stayed still (its speed changed by less than `STILL_FRACTION`, 10 %,
   of the stepped wheel's expected change), in the profile's feedback and on the stand;
+- in a dry run, the stand's own measured speed change in the same band: the torque that really
+  reached the wheel (a profile's wrong torque scale can hide behind a matching feedback scale);
 - direction, in the vehicle's convention (positive: forward), from a witness independent of
   the profile. A flipped `sign` flips both the command and the feedback through the profile, so
   the profile's own feedback cannot show it. In a dry run the witness is the commissioning stand
@@ -37,6 +42,14 @@ The checks per wheel and step (`evaluate`), each against something the profile d
   operator, asked on the terminal after each wheel ("did wheel FL turn forward, then back, and
   no other wheel? [y/N]", zero torque while the question waits), or nobody (`direction_check`
   False: the row says "direction not observed").
+
+In a dry run the simulated inverters (`hil.simdevices.simulated_inverters`) speak `sim_profile`
+(default: the profile under test; give the device's known-good profile to rehearse an edited
+copy against the device as it is) and turn the wheels of a `WheelStand`.
+
+The refusals of an `--arm` (`Bench.check_arming`): commissioning drives torque, so a device
+whose own watchdog the profile does not declare active is refused here too; the commissioning
+record is of course not required.
 
 A pass is recorded (`record_result`) in `$XDG_STATE_HOME/yric-hil/commissioning.json`: the
 profile's name, the SHA-256 of its TOML and its DBC, the bus (`interface:channel`) and bit rate,
