@@ -332,6 +332,16 @@ class Bench:
         run goes on."""
         refusals = self.arming_refusals(**kw)
         if not refusals:
+            if self.cfg.arm and not self.cfg.dry_run and self.require_commissioning and not kw.get("skip_commission"):
+                from hil.commission import bus_key, find_pass, record_path
+
+                rec, _ = find_pass(self.port, bus_key(self.cfg.bus, self.cfg.bus_opts), self.cfg.bitrate,
+                                   self.cfg.data_bitrate, record_path(kw.get("state_dir")))
+                if rec is not None:
+                    seen = {"operator": "the operator", "stand": "a stand"}.get(rec.get("direction_witness"))
+                    self._say(f"{self.tag}: profile {self.port.name} commissioned on {rec.get('bus')} on "
+                              f"{rec.get('date')}; direction " + (f"witnessed by {seen}" if seen else
+                                                                   "NOT observed (--no-direction-check)"))
             return
         if self.cfg.dry_run:
             for why in refusals:

@@ -323,6 +323,7 @@ def test_a_dry_run_pass_does_not_count_and_a_real_pass_does(capsys, tmp_path):
     _real_pass("yric", bus)
     code, out, err = _cli(capsys, *_bench_args("yric", bus))
     assert code == 0 and "end of the scenario" in out, err
+    assert "commissioned on " + bus_key(bus) in out and "direction NOT observed" in out  # the record has no witness
     # another bus, another bit rate or an edited profile: not commissioned
     code, _, err = _cli(capsys, *_bench_args("yric", bus + "-other"))
     assert code == 2 and "has not passed commissioning" in err
