@@ -652,8 +652,9 @@ def device_watchdog_refusal(port) -> str | None:
     elif wd.timeout_s is None:
         what = "declares the device watchdog without its timeout (timeout_ms)"
     else:
-        what = (f"declares the device's own watchdog off (enabled_by_default = "
-                f"{str(wd.enabled_by_default).lower()}, enabled {'= false' if wd.enabled is False else 'not set'})")
+        default = "not declared" if wd.enabled_by_default is None else f"= {str(wd.enabled_by_default).lower()}"
+        what = (f"declares the device's own watchdog off (enabled_by_default {default}, "
+                f"enabled {'= false' if wd.enabled is False else 'not set'})")
     device = WATCHDOG_HINTS.get(model or "", "enable the device's own command timeout (see its manual)")
     timeout = f"{wd.timeout_s * 1e3:g}" if wd is not None and wd.timeout_s else "N"
     return (f"profile {port.name} {what}: the device would hold its last torque if the bench stopped sending; "

@@ -577,7 +577,7 @@ class Commission(Bench):
         names = [w.wheel for w in port.wheels]
         ask = None
         if self.witness == "operator":
-            ask = cfg.ask or terminal_question(names, cfg.stdin, self.out if cfg.stdin is not None else None)
+            ask = cfg.ask or terminal_question(names, cfg.stdin)
         self.schedule = StepSchedule(self.step_torque, cfg.step_s, names, ask=ask)
         ctrl = CommissionNode(veh_c, cfg.tick, self.params, self.session.controller, lockstep=False, port=port,
                               inverter_bus=inv_c, gate=gate, stop_on_feedback_loss=True,

@@ -1,5 +1,6 @@
 """`hil bench`: the controller and the simulated vehicle in real time against real inverters
-(the runtime is `hil.bench`; this module parses the arguments, runs it, prints)."""
+(the runtime is `hil.bench`), and `hil bench commission`: each wheel alone, a small torque step,
+checked (the runtime is `hil.commission`). This module parses the arguments, runs them, prints."""
 
 from __future__ import annotations
 
