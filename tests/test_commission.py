@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import re
 import sys
 import uuid
 from pathlib import Path
@@ -428,3 +429,54 @@ def test_library_refusals_with_overrides():
         b.check_arming()
     b = Bench(BenchConfig(profile="odrive", bus="virtual:x", arm=False, controller="off"))
     assert b.arming_refusals() == []
+
+
+# -- against the vendor-faithful simulators (picked by the copy's own [device] model) ----------
+def vendor_copy(directory: Path, shipped: str, edits: list[tuple[str, str]]) -> str:
+    """A shipped vendor profile with text edits (the user's mistake), its DBC path made absolute,
+    its golden vectors left out (they would refuse the copy at load: they are the other check)."""
+    text = (PROFILES / f"{shipped}.toml").read_text()
+    dbc = re.search(r'^dbc = "([^"]+)"', text, re.M).group(1)
+    text = text.replace(f'dbc = "{dbc}"', f'dbc = "{(PROFILES / dbc).resolve().as_posix()}"', 1)
+    if "# -- golden vectors" in text:
+        text = text[:text.index("# -- golden vectors")]
+    text = re.sub(r"\n\[\[vectors\]\][\s\S]*$", "\n", text)
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    p = directory / f"{shipped}-edited.toml"
+    p.write_text(text)
+    return str(p)
+
+
+def test_odrive_copy_without_the_mirrored_sign_fails_fr_on_the_vendor_simulator(tmp_path):
+    # The shipped installation has FR and RR mounted mirrored (the ODrive simulator models it,
+    # whatever the profile says); a copy that forgets FR's sign = -1 drives FR backwards.
+    prof = vendor_copy(tmp_path, "odrive", [("FR = { node_id = 1, sign = -1 }", "FR = { node_id = 1 }")])
+    com, res = commission(prof, tmp_path, step_s=0.3)
+    assert com.sims.faithful and com.sims.device == "odrive"
+    rows = rows_by_wheel(res)
+    assert [w for w, r in rows.items() if not r.passed] == ["FR"], format_table(res.rows)
+    assert rows["FR"].direction.startswith("backward") and any("wrong sign" in w for w in rows["FR"].reasons)
+
+
+def test_odrive_copy_with_a_wrong_torque_constant_fails_every_wheel(tmp_path):
+    # kt 1.0 N*m/A in the profile, 2.0 in the device: the Iq the axes report reads as half the torque
+    prof = vendor_copy(tmp_path, "odrive", [("torque_constant = 2.0 }", "torque_constant = 1.0 }")])
+    _, res = commission(prof, tmp_path, step_s=0.3)
+    assert not res.passed and all(not r.passed for r in res.rows), format_table(res.rows)
+    for r in res.rows:
+        assert r.steps[0].reported / r.steps[0].commanded == pytest.approx(0.5, abs=0.1)
+
+
+def test_hx400_copy_with_another_data_id_fails_the_start_up_on_the_reference_simulator(tmp_path):
+    # The front torque group protected with a different data-ID list: the device (the shipped
+    # protocol) rejects every such frame, the front wheels never enable, nothing is stepped.
+    old = "data_id = [0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88, 0x99, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xF1, 0x0F]"
+    new = "data_id = [0x12, 0x23, 0x34, 0x45, 0x56, 0x67, 0x78, 0x89, 0x9A, 0xAB, 0xBC, 0xCD, 0xDE, 0xEF, 0xF2, 0x1F]"
+    prof = vendor_copy(tmp_path, "hx400", [(old, new)])
+    com, res = commission(prof, tmp_path, step_s=0.3)
+    assert com.sims.faithful
+    assert not res.passed and res.exit_code == 1
+    assert not res.bench.started or res.bench.fault, res.bench.reason
+    assert res.bench.max_abs_torque_sent == 0.0  # no torque step was ever sent
