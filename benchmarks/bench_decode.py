@@ -26,7 +26,6 @@ import can
 from hil.cli import main as hil_main
 from hil.codec import Codec
 from hil.logio import open_log_writer, read_log
-from hil.scheduler import CyclicScheduler
 
 
 def _values(codec: Codec, name: str, rng: random.Random) -> dict:
@@ -43,13 +42,15 @@ def _values(codec: Codec, name: str, rng: random.Random) -> dict:
 def make_log(path: Path, n_frames: int, seed: int = 7) -> None:
     rng = random.Random(seed)
     codec = Codec()
-    sched = CyclicScheduler(codec.cyclic())
+    # every cyclic message on its own period, a whole number of 2 ms ticks (as a node's `every`)
+    cycles = {name: max(1, round(p / 0.002)) for name, p in codec.cyclic().items()}
     w = open_log_writer(path)
     n = 0
+    k = 0
     t = 0.0
     try:
         while n < n_frames:
-            for name in sched.due(t):
+            for name in [m for m, c in cycles.items() if k % c == 0]:
                 msg = codec.encode(name, _values(codec, name, rng), clamp=True, timestamp=t)
                 r = rng.random()
                 if r < 0.005:
@@ -62,7 +63,8 @@ def make_log(path: Path, n_frames: int, seed: int = 7) -> None:
                 n += 1
                 if n >= n_frames:
                     break
-            t += 0.002
+            k += 1
+            t = k * 0.002
     finally:
         w.stop()
 

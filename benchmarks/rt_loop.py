@@ -100,7 +100,7 @@ def sleeper(duration: float, policy: RealtimePolicy):
     same treatment. What the OS and the (virtual) machine give any 2 ms loop; a reference for the
     bench loop's figures, in the manner of cyclictest."""
     from hil.realtime import apply
-    from hil.scheduler import sleep_until
+    from hil.drivers import sleep_until
 
     rep = apply(policy)
     lateness = []
