@@ -68,7 +68,7 @@ def compared_signals(port) -> dict[str, tuple[str, ...]]:
     """COMPARED for an inverter profile's command frames (yric: the same as COMPARED; yric-fd:
     INV_CMD with every wheel's mode and torque)."""
     out = {n: s for n, s in COMPARED.items() if n.startswith("CTRL_")}
-    for name, idx, _ in port._cmd:
+    for name, idx in port.command_wheels.items():
         out[name] = tuple(sig for i in idx for sig in (port.wheels[i].mode.signal, port.wheels[i].torque.signal))
     return out
 

@@ -57,6 +57,7 @@ class InverterPort:
             order.setdefault(w.command_message, []).append(w.index)
         self._cmd = tuple((name, tuple(idx), dict(profile.constants.get(name, {}))) for name, idx in order.items())
         self.command_messages = tuple(order)
+        self.command_wheels = {name: tuple(idx) for name, idx in order.items()}  # command frame -> the wheels it carries
         self.request_messages = tuple(dict.fromkeys(w.request.message for w in self.wheels if w.request))
         self.has_requests = bool(self.request_messages)
         # raw frames of the [[reset]] sequence: a device that receives one clears its latched faults
