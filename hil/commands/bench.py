@@ -21,7 +21,8 @@ NAME = "bench"
 HELP = "run the controller and the simulated vehicle in real time against real inverters (safe by construction)"
 
 
-def config_from_args(args) -> BenchConfig:
+def _profile_of(args) -> str:
+    """--profile, or yric-fd for --fd (both: only if they agree)."""
     profile = args.profile
     if args.fd:
         if profile not in (None, "yric-fd"):
@@ -29,6 +30,11 @@ def config_from_args(args) -> BenchConfig:
         profile = "yric-fd"
     if profile is None:
         raise HilError("give the inverters' profile: --profile PROFILE.toml (or --fd for yric-fd)")
+    return profile
+
+
+def config_from_args(args) -> BenchConfig:
+    profile = _profile_of(args)
     return BenchConfig(profile=profile, bus=args.bus, bitrate=args.bitrate, data_bitrate=args.data_bitrate,
                        bus_opts=dict(args.bus_opt or []),
                        scenario=args.scenario, speed_kmh=args.speed, mu=args.mu, controller=args.controller,
@@ -52,13 +58,7 @@ def cmd_bench(args) -> int:
 def commission_config_from_args(args):
     from hil.commission import CommissionConfig
 
-    profile = args.profile
-    if args.fd:
-        if profile not in (None, "yric-fd"):
-            raise HilError(f"--fd selects profile yric-fd; it cannot be combined with --profile {profile}")
-        profile = "yric-fd"
-    if profile is None:
-        raise HilError("give the inverters' profile: --profile PROFILE.toml (or --fd for yric-fd)")
+    profile = _profile_of(args)
     return CommissionConfig(profile=profile, bus=args.bus, bitrate=args.bitrate, data_bitrate=args.data_bitrate,
                             bus_opts=dict(args.bus_opt or []), arm=args.arm, max_torque=args.max_torque,
                             max_torque_rate=args.max_torque_rate, dry_run=args.dry_run, log=args.log,
