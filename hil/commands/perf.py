@@ -255,13 +255,14 @@ def _instrumented_parts(duration: float) -> dict:
 
     import hil.localbus as lb
     from controller.controller import Controller
-    from hil.codec import Codec, Receiver
+    from hil.codec import Encoder, Receiver
     from sim_ecu.inverter import InverterModel
     from sim_ecu.vehicle import VehiclePlant
 
     parts = {"controller": [(Controller, "step")], "plant": [(VehiclePlant, "step")],
              "inverter models": [(InverterModel, "step")],
-             "codec (encode, check/decode)": [(Codec, "encode"), (Receiver, "_check")],
+             # Encoder.encode: what every node's channel calls (Codec only inherits it)
+             "codec (encode, check/decode)": [(Encoder, "encode"), (Receiver, "_check")],
              "bus (send, recv)": [(lb.LocalBus, "send"), (can.BusABC, "recv")]}
     totals = {k: 0.0 for k in parts}
     saved = []

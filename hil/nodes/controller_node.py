@@ -84,13 +84,16 @@ class ControllerNode(Node):
         # (the sender's stamp, when it is on this node's clock: in-process buses).
         self._imu_id = self.own.protocol.frame_id(self.framing.trigger)  # VEH_IMU, on CAN FD VEH_SENSORS
         self._imu_stamp: float | None = None
+        if not lockstep:  # the sensor's age is a real-time matter (sensor_age): lockstep keeps the plain path
+            self._handle = self._handle_stamped
         for name in self.port.command_messages:
             self.every(name, config.period, self.inverters)
         for name in yric.CONTROLLER_TX:
             self.every(name)
 
     # -- inputs -------------------------------------------------------------------------------
-    def _handle(self, msg, tables=None):
+    def _handle_stamped(self, msg, tables=None):
+        """`Node._handle`, keeping the sensor frame's own time stamp (real time only: see __init__)."""
         if msg.arbitration_id == self._imu_id and not msg.is_extended_id and (
                 tables is None or tables is self._tables[id(self.bus)]):  # our bus's sensor frame
             self._imu_stamp = msg.timestamp

@@ -220,11 +220,19 @@ class Framing:
         return res
 
     def update_vehicle_inputs(self, inp: VehicleInputs, name: str, s: dict) -> None:
-        for m in self._members(name):
+        members = self.packs.get(name)
+        if members is None:  # a classic message (every frame of the classic protocol)
+            update_vehicle_inputs(inp, name, s)
+            return
+        for m in members:
             update_vehicle_inputs(inp, m, s)
 
     def record_frame(self, sampler, name: str, s: dict) -> None:
-        for m in self._members(name):
+        members = self.packs.get(name)
+        if members is None:
+            record_frame(sampler, name, s)
+            return
+        for m in members:
             record_frame(sampler, m, s)
 
 

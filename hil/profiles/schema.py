@@ -138,15 +138,40 @@ class StateMap:
     otherwise: str | None = None
     fault_on_faults: bool = False
 
+    def __post_init__(self) -> None:
+        # Per frame these run for every status frame: their answers are fixed by the rules, so
+        # they are worked out once. `_single`: every rule a test of one and the same signal (our
+        # protocols, Cascadia's VSM state alone...): raw value -> state, the first rule winning.
+        sigs = tuple(dict.fromkeys(s for _, conds in self.rules for s, _ in conds))
+        raw: dict[str, dict] = {}
+        for st, conds in self.rules:
+            if st not in raw:
+                out = dict.fromkeys(sigs, 0)
+                out.update({sig: min(vals) for sig, vals in conds})
+                raw[st] = out
+        single = None
+        if len(sigs) == 1 and all(len(conds) == 1 for _, conds in self.rules):
+            single = {}
+            for st, ((_, vals),) in self.rules:
+                for v in vals:
+                    single.setdefault(v, st)
+        object.__setattr__(self, "_signals", sigs)
+        object.__setattr__(self, "_raw", raw)
+        object.__setattr__(self, "_single", single)
+
     @property
     def signals(self) -> tuple[str, ...]:
-        return tuple(dict.fromkeys(s for _, conds in self.rules for s, _ in conds))
+        return self._signals
 
     @property
     def states(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(st for st, _ in self.rules))
 
     def to_abstract(self, signals: dict) -> str:
+        single = self._single
+        if single is not None:
+            st = single.get(int(signals[self._signals[0]]))
+            return st if st is not None else (self.otherwise or "UNKNOWN")
         for state, conds in self.rules:
             for sig, vals in conds:
                 if int(signals[sig]) not in vals:
@@ -158,12 +183,8 @@ class StateMap:
     def to_signals(self, state: str) -> dict | None:
         """The raw values a device in `state` sends (the first rule naming it, the smallest of its
         values; a signal the rule leaves free: 0). None if no rule names the state."""
-        for st, conds in self.rules:
-            if st == state:
-                out = dict.fromkeys(self.signals, 0)
-                out.update({sig: min(vals) for sig, vals in conds})
-                return out
-        return None
+        out = self._raw.get(state)
+        return None if out is None else dict(out)
 
 
 @dataclass(frozen=True)

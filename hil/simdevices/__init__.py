@@ -61,7 +61,6 @@ class GenericInverters:
                 self.stand.step(i, node.model.status().torque, self.tick)
         self.k += 1
 
-
     def report(self) -> str:
         """One line: what each simulated inverter's own model last was (state, faults)."""
         from controller.params import WHEELS
