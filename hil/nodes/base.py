@@ -132,7 +132,8 @@ class Node:
     def send(self, name: str, signals: dict, channel: Channel | None = None) -> None:
         """A frame of `name` through `channel` (default our protocol's): counter, CRC, its bus."""
         ch = self.own if channel is None else channel
-        self._transmit(ch.frame(name, signals, self.now), ch.bus)
+        # = ch.frame(name, signals, self.now), one call less per frame
+        self._transmit(ch.encoder.encode(name, signals, clamp=True, timestamp=self.now), ch.bus)
 
     def _transmit(self, msg: can.Message, bus: can.BusABC | None = None) -> None:
         try:

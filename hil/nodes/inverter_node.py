@@ -103,18 +103,20 @@ class InverterNode(Node):
         while self.faults_at and now >= self.faults_at[0][0] - 1e-12:
             self.model.inject_fault(self.faults_at.pop(0)[1])
         self.model.step(dt, now, self.wheel_speed)
+        own = self._status()  # once per step: every frame of this step and the shared board
         for name in self.status_names:
             if self.due(name) and self.port.feedback_owner[name] == self.wheel:
-                self._send_status(name)
+                self._send_status(name, own)
         if self.board is not None:
-            self.board[self.wheel] = self._status()
+            self.board[self.wheel] = own
 
     def _status(self) -> tuple:
         torque, speed, state, faults, limited = self.model.feedback()
         return torque, speed, int(state), dbc_fault_bits(faults), limited
 
-    def _send_status(self, name: str) -> None:
-        own = self._status()
+    def _send_status(self, name: str, own: tuple | None = None) -> None:
+        if own is None:
+            own = self._status()
         if name in self.port.shared_feedback:
             idle = (0.0, 0.0, 0, 0, False)  # a wheel not stepped yet: off, at rest
             sts = {j: self.board.get(j, idle) for j in self.port.frame_wheels[name]}

@@ -219,20 +219,17 @@ class Framing:
             res[name] = sig
         return res
 
+    def __post_init__(self) -> None:
+        if not self.packs:  # the classic framing: the module's functions themselves (one call less per frame)
+            object.__setattr__(self, "update_vehicle_inputs", update_vehicle_inputs)
+            object.__setattr__(self, "record_frame", record_frame)
+
     def update_vehicle_inputs(self, inp: VehicleInputs, name: str, s: dict) -> None:
-        members = self.packs.get(name)
-        if members is None:  # a classic message (every frame of the classic protocol)
-            update_vehicle_inputs(inp, name, s)
-            return
-        for m in members:
+        for m in self.packs.get(name, (name,)):
             update_vehicle_inputs(inp, m, s)
 
     def record_frame(self, sampler, name: str, s: dict) -> None:
-        members = self.packs.get(name)
-        if members is None:
-            record_frame(sampler, name, s)
-            return
-        for m in members:
+        for m in self.packs.get(name, (name,)):
             record_frame(sampler, m, s)
 
 
