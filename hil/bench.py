@@ -183,8 +183,6 @@ class Bridge:
         self.logged = 0
         self._last_print: dict[str, float] = {}
         self.errors = 0
-        self.torque_frames: list[tuple[float, str, dict]] = []  # (t, name, signals) of command frames
-        self.watch: frozenset = frozenset()
         self.outgoing: frozenset = frozenset()  # message names the controller side sends
         self.quiet: frozenset = frozenset()  # (message, signal) that change every frame: counter, CRC, torque
 
@@ -220,11 +218,6 @@ class Bridge:
                 # a dry run's simulated inverters answering on the in-process channel: logged only
                 self._log(msg, "sim-inverters")
                 continue
-            if name in self.watch:
-                try:
-                    self.torque_frames.append((t, name, self.codec.decode(msg)[1]))
-                except Exception:
-                    pass
             if self.dry_run:
                 self.sent[name] += 1
                 self._log(msg)
@@ -381,7 +374,6 @@ class Bench:
             t0 = time.perf_counter()
             bridge = Bridge(real, bridge_local, port.protocol, writer, bench_channel or "bench", dry_run=cfg.dry_run,
                             out=self.out, print_every=cfg.print_every, t0=t0)
-            bridge.watch = frozenset(port.command_messages)
             bridge.outgoing = port.controller_messages
             quiet = {(w.torque.message, w.torque.signal) for w in port.wheels}
             for name in port.controller_messages:
