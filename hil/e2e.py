@@ -188,7 +188,7 @@ class CrcLayout:
     `crc_byte_masks`: per payload byte, the bits of the CRC signal (from the codec's bit field).
     """
 
-    __slots__ = ("scheme", "covered", "zero_masks", "runs", "static_did", "_table")
+    __slots__ = ("scheme", "covered", "zero_masks", "runs", "static_did", "_table", "_run")
 
     def __init__(self, scheme: E2EScheme, crc_byte_masks: bytes, length: int) -> None:
         self.scheme = scheme
@@ -209,6 +209,14 @@ class CrcLayout:
         # directly instead of going through `scheme.compute` -> `crc8` (same function, fewer calls)
         plain = scheme.checksum is None and not scheme.crc_reflect_in and not scheme.crc_reflect_out
         self._table = crc8_table(scheme.crc_poly & 0xFF) if plain else None
+        # the common layout (our protocols): the covered bytes one run of the payload, a fixed
+        # data ID: the register after a leading data ID worked out once (as hil.fastcodec does)
+        self._run = None
+        if (self._table is not None and self.static_did is not None and not self.zero_masks
+                and scheme.crc_byte_order == "forward" and len(self.runs) == 1):
+            before = scheme.data_id_position == "before"
+            c0 = crc8_register(self.static_did if before else b"", scheme.crc_poly, scheme.crc_init)
+            self._run = (c0, self.runs[0][0], self.runs[0][1], b"" if before else self.static_did)
 
     def covered_bytes(self, data: bytes, counter: int) -> bytes:
         """The bytes the CRC is computed over, data ID included, in order."""
@@ -236,9 +244,17 @@ class CrcLayout:
         if table is None:
             return self.scheme.compute(self.covered_bytes(data, counter))
         scheme = self.scheme
+        run = self._run
+        if run is not None:
+            c, a, b, tail = run
+            for x in data[a:b]:  # crc8_register's table step, inline (tests hold it to crc8)
+                c = table[c ^ x]
+            for x in tail:
+                c = table[c ^ x]
+            return c ^ (scheme.crc_xor_out & 0xFF)
         c = scheme.crc_init & 0xFF
-        for b in self.covered_bytes(data, counter):  # crc8_register's table step, inline (one call
-            c = table[c ^ b]                         # fewer per frame; tests hold it to crc8)
+        for x in self.covered_bytes(data, counter):
+            c = table[c ^ x]
         return c ^ (scheme.crc_xor_out & 0xFF)
 
 
