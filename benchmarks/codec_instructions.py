@@ -5,8 +5,10 @@ loaded machine does not enter.
     python benchmarks/codec_instructions.py [--tree PATH] [--frames N]
 
 For each path the workload runs twice under `valgrind --tool=callgrind` (200 and 200 + N frames,
-PYTHONHASHSEED=0); the difference / N is the cost of one frame without the start-up (repeat runs
-agree within about 0.3 %). `--tree` measures another checkout of this repository (e.g. a
+PYTHONHASHSEED=0); the difference / N is the cost of one frame without the start-up. Repeat runs
+of the encode rows agree within about 0.5 %; the decode row is a difference of two such
+differences (the frames are made in the same run) and varies by up to about 3 %: `--repeat 3`
+prints the median of three (and the range). `--tree` measures another checkout of this repository (e.g. a
 `git worktree add --detach /tmp/base <commit>`), so two versions are compared on one machine in
 one go: the script only uses the API both the first release (`Codec`, `Receiver(codec)`) and
 today's (`Protocol`, `Encoder`, `Receiver`) have.
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -91,18 +94,28 @@ def main() -> None:
     ap.add_argument("--tree", action="append", default=None, metavar="PATH",
                     help="a checkout to measure (repeat to compare; default this one)")
     ap.add_argument("--frames", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=1, metavar="N", help="median of N measurements per cell")
     args = ap.parse_args()
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is needed (apt-get install valgrind)")
     trees = args.tree or [str(Path(__file__).resolve().parents[1])]
     print(f"instructions per frame (valgrind callgrind, {args.frames} frames, difference of two runs)")
     print(f"{'path':<18}" + "".join(f"{Path(t).name:>14}" for t in trees) + ("   ratio last/first" if len(trees) > 1 else ""))
+    def cell(tree: str, mode: str) -> tuple[float, float, float]:
+        vals = []
+        for _ in range(max(1, args.repeat)):
+            v = per_frame(tree, args.frames, mode)
+            if mode == "decode":  # the feed run includes making its frames: subtract that
+                v -= per_frame(tree, args.frames, "encode_fast_prep")
+            vals.append(v)
+        return statistics.median(vals), min(vals), max(vals)
+
     for mode in MODES:
-        row = [per_frame(t, args.frames, mode) for t in trees]
-        if mode == "decode":  # the feed run includes making its frames: subtract that
-            row = [r - per_frame(t, args.frames, "encode_fast_prep") for r, t in zip(row, trees)]
-        print(f"{mode:<18}" + "".join(f"{r:>14,.0f}" for r in row) + (f"   {row[-1] / row[0]:.3f}" if len(trees) > 1 else ""),
-              flush=True)
+        cells = [cell(t, mode) for t in trees]
+        row = [c[0] for c in cells]
+        spread = "" if args.repeat <= 1 else "   (" + "; ".join(f"{lo:,.0f}-{hi:,.0f}" for _, lo, hi in cells) + ")"
+        print(f"{mode:<18}" + "".join(f"{r:>14,.0f}" for r in row) + (f"   {row[-1] / row[0]:.3f}" if len(trees) > 1 else "")
+              + spread, flush=True)
 
 
 if __name__ == "__main__":
