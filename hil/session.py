@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from controller import ControllerConfig
-from controller.params import DEFAULT, StabilityParams
+from controller.params import DEFAULT, Params
 from controller.timing import PeriodPlan
 from hil.codec import Protocol
 from hil.errors import HilError
@@ -85,7 +85,9 @@ class Session:
         pol = c.realtime
         fields["realtime"] = (dataclasses.asdict(replace(pol, cpu=None))
                               if pol is not None and getattr(pol, "enabled", False) else None)
-        return json.dumps({"config": fields, "stability": dataclasses.asdict(c.params.stability),
+        # every parameter set (vehicle, motor, stability, tyre): a sweep over the plant's
+        # parameters reaches the node processes too
+        return json.dumps({"config": fields, "params": dataclasses.asdict(c.params),
                            "periods": self.periods.as_dict()})
 
     @classmethod
@@ -102,8 +104,7 @@ class Session:
                 from hil.realtime import RealtimePolicy
 
                 fields["realtime"] = RealtimePolicy(**fields["realtime"])
-            stab = {k: tuple(v) if isinstance(v, list) else v for k, v in d["stability"].items()}
-            params = DEFAULT.with_stability(StabilityParams(**stab))
+            params = _params_from(d["params"])
             cfg = RunConfig(**fields, params=params)
         except (ValueError, KeyError, TypeError) as exc:
             raise HilError(f"bad session JSON: {exc}") from None
@@ -111,6 +112,16 @@ class Session:
         if _json_periods(session.periods) != d.get("periods"):
             raise HilError("session JSON: the periods resolved here differ from the parent's")
         return session
+
+
+def _params_from(d: dict) -> Params:
+    """`controller.params.Params` from its `dataclasses.asdict` (JSON lists back to tuples)."""
+    parts = {}
+    for f in dataclasses.fields(Params):
+        kind = type(getattr(DEFAULT, f.name))
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d[f.name].items()}
+        parts[f.name] = kind(**values)
+    return Params(**parts)
 
 
 def resolve(cfg, *, controller: bool = True) -> Session:

@@ -44,6 +44,23 @@ def test_session_json_round_trip_keeps_every_setting():
     assert back.port is s.port and back.inverter_protocol is s.inverter_protocol
 
 
+def test_session_json_carries_every_parameter_set_not_only_the_stability_bounds():
+    """A sweep over the plant (a heavier car, a weaker motor, another tyre) reaches a node process:
+    the child's parameters are the parent's, set by set."""
+    from dataclasses import replace
+
+    from controller.params import DEFAULT
+
+    params = replace(DEFAULT, vehicle=replace(DEFAULT.vehicle, m=1650.0, h=0.80),
+                     motor=replace(DEFAULT.motor, peak_torque=500.0),
+                     tyre=replace(DEFAULT.tyre, fnomin=4000.0),
+                     stability=replace(DEFAULT.stability, safety_factor=0.6))
+    s = resolve(RunConfig(params=params))
+    back = Session.from_json(s.to_json())
+    assert back.config.params == params and back.config.params != DEFAULT
+    assert back.config.params.vehicle.m == 1650.0 and back.config.params.motor.peak_torque == 500.0
+
+
 def test_a_child_that_would_resolve_other_periods_refuses():
     d = json.loads(resolve(RunConfig()).to_json())
     d["periods"]["controller_period_s"] = 0.005
