@@ -58,7 +58,3 @@ class Channel:
     def filters(self) -> list[dict]:
         """python-can receive filters passing exactly the messages listened to."""
         return [self.protocol.spec(n).filter() for n in self.listen]
-
-    def frame(self, name: str, signals: dict, now: float) -> can.Message:
-        """The frame of `name` with counter and CRC, values limited to the DBC range (counted)."""
-        return self.encoder.encode(name, signals, clamp=True, timestamp=now)

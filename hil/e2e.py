@@ -252,10 +252,8 @@ class CrcLayout:
             for x in tail:
                 c = table[c ^ x]
             return c ^ (scheme.crc_xor_out & 0xFF)
-        c = scheme.crc_init & 0xFF
-        for x in self.covered_bytes(data, counter):
-            c = table[c ^ x]
-        return c ^ (scheme.crc_xor_out & 0xFF)
+        return crc8_register(self.covered_bytes(data, counter), scheme.crc_poly, scheme.crc_init) \
+            ^ (scheme.crc_xor_out & 0xFF)
 
 
 # -- the DBC's own declaration: custom attributes ---------------------------------------------------

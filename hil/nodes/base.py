@@ -130,9 +130,10 @@ class Node:
 
     # -- transmit ---------------------------------------------------------------------------
     def send(self, name: str, signals: dict, channel: Channel | None = None) -> None:
-        """A frame of `name` through `channel` (default our protocol's): counter, CRC, its bus."""
+        """A frame of `name` through `channel` (default our protocol's): counter and CRC from the
+        channel's encoder, values limited to the DBC range (counted: a node never stops on a
+        value), onto the channel's bus."""
         ch = self.own if channel is None else channel
-        # = ch.frame(name, signals, self.now), one call less per frame
         self._transmit(ch.encoder.encode(name, signals, clamp=True, timestamp=self.now), ch.bus)
 
     def _transmit(self, msg: can.Message, bus: can.BusABC | None = None) -> None:

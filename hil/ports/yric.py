@@ -204,9 +204,6 @@ class Framing:
     trigger: str  # the sensor frame that times a log without SYNC frames (hil.record.Recorder)
     packs: dict = field(default_factory=dict)
 
-    def _members(self, name: str) -> tuple[str, ...]:
-        return self.packs.get(name, (name,))
-
     def vehicle_signals(self, out, fx_demand: float) -> dict[str, dict]:
         classic = vehicle_signals(out, fx_demand)
         if not self.packs:
@@ -214,7 +211,7 @@ class Framing:
         res = {}
         for name in self.vehicle_tx:
             sig: dict = {}
-            for m in self._members(name):
+            for m in self.packs.get(name, (name,)):
                 sig.update(classic[m])
             res[name] = sig
         return res
