@@ -291,6 +291,7 @@ class Bench:
             raise HilError("--max-torque-rate must be > 0 N*m/s")
         self.params = DEFAULT
         self.ctrl = None  # the controller node, once built (tests watch its phase)
+        self.sims = None  # the simulated inverters of a dry run, once built
         self.t0: float | None = None
 
     def _say(self, text: str) -> None:
@@ -386,7 +387,7 @@ class Bench:
             ctrl, others, sims, duration = self._nodes(local, veh_c, veh_v, inv_c, inv_v, gate)
             self.ctrl = ctrl
             self.sims = sims
-            self._banner(real, listen, log_path, duration, sims)
+            self._banner(real, listen, log_path, duration)
             return self._loop(ctrl, others, sims, bridge, veh_sniff, writer, log_path, listen, duration, bench_channel)
         finally:
             if writer is not None:
@@ -429,7 +430,7 @@ class Bench:
     def _report(self, t: float) -> None:
         """Called every tick after the frames went out (`Commission` prints its steps here)."""
 
-    def _banner(self, real, listen: str, log_path, duration: float, sims=None) -> None:
+    def _banner(self, real, listen: str, log_path, duration: float) -> None:
         cfg, port = self.cfg, self.port
         mode = ("ARMED" if cfg.arm else "not armed: inverters kept disabled, zero torque")
         if cfg.dry_run:
@@ -439,8 +440,8 @@ class Bench:
                   f"({getattr(real, 'channel_info', '')}); {mode}")
         if cfg.dry_run:
             self._say(f"{self.tag}: {listen}; simulated {port.name} inverters answer in-process")
-            if sims is not None:
-                self._say(f"{self.tag}: {sims.note}")
+            if self.sims is not None:
+                self._say(f"{self.tag}: {self.sims.note}")
         for line in self.periods.summary_lines():
             self._say(f"{self.tag}: {line}")
         self._say(f"{self.tag}: torque limit {self.max_torque:g} N*m, rate limit {self.max_rate:g} N*m/s "

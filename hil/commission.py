@@ -595,7 +595,7 @@ class Commission(Bench):
             self._say(f"{self.tag}: t={at:8.3f} s  {what}")
             self._events += 1
 
-    def _banner(self, real, listen: str, log_path, duration: float, sims=None) -> None:
+    def _banner(self, real, listen: str, log_path, duration: float) -> None:
         cfg, port = self.cfg, self.port
         mode = "DRY RUN, nothing is sent; ARMED" if cfg.dry_run else "ARMED"
         self._say(f"{self.tag}: profile {port.name} on {cfg.bus or 'python-can configuration'} "
