@@ -531,6 +531,18 @@ class Commission(Bench):
     tag = "commission"
     require_commissioning = False  # commissioning is what the others require
 
+    @staticmethod
+    def _check_record_writable(path: Path) -> None:
+        """Before any torque: the record can be read (a corrupt one: one line) and its directory
+        made and written, so a run is not lost for want of a place to record it."""
+        load_records(path)
+        for d in (path.parent, *path.parent.parents):
+            if d.exists():
+                if not d.is_dir() or not os.access(d, os.W_OK):
+                    raise HilError(f"cannot write the commissioning record {path}: {d} is not a writable "
+                                   "directory (--state-dir)")
+                return
+
     def __init__(self, cfg: CommissionConfig) -> None:
         cfg.controller = "off"  # the torque steps replace the controller
         if cfg.log is None:
@@ -540,6 +552,7 @@ class Commission(Bench):
         if not cfg.arm:
             raise HilError("commissioning drives torque: give --arm (with --dry-run nothing is sent: the "
                            "simulated inverters get the steps)")
+        self._check_record_writable(record_path(cfg.state_dir))
         peak = self.port.peak_torque
         self.step_torque = cfg.step_fraction * peak
         if self.step_torque > self.max_torque + 1e-9:

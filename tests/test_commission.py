@@ -289,6 +289,17 @@ def test_a_corrupt_record_is_one_line(tmp_path, capsys):
     assert code == 2 and len(err.splitlines()) == 1 and "not a commissioning record" in err
 
 
+def test_an_unwritable_record_place_is_refused_before_any_torque(tmp_path, capsys):
+    # --state-dir naming a file: one line, exit 2, and no step was run (nothing printed of one)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    code = main(["bench", "commission", "--profile", "yric", "--bus", f"virtual:c-{uuid.uuid4().hex[:8]}",
+                 "--arm", "--dry-run", "--log", "", "--state-dir", str(blocker / "sub")])
+    out, err = capsys.readouterr()
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "not a writable directory" in err, err
+    assert "N*m for" not in out and "PASS" not in out
+
+
 # -- the refusals (exit 2, one line) and their overrides -------------------------------------------
 def _cli(capsys, *args) -> tuple[int, str, str]:
     code = main(list(args))
