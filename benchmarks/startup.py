@@ -21,7 +21,9 @@ Printed per command: whether pydantic was imported and how many modules (one `-X
 run: deterministic), and the process's CPU time (user + system, `getrusage` of the child: less
 sensitive to other load than wall-clock, not immune to it) and wall-clock time, median and 90th
 percentile of `--repeat` runs without `-X importtime` (which adds its own cost).
-`--modules` prints only the deterministic part (pydantic imported, number of modules imported):
+`--modules` prints only the deterministic part (pydantic imported, number of the project's own
+modules imported; the count of all modules depends on the installed packages' versions, 267 and
+261 for `import hil.cli` in two venvs of one commit, and is printed only without `--modules`):
 that is the figure docs/performance.md keeps under a `docs_figures.py` marker; the times depend on
 the machine and its load and are quoted there with the command and the commit instead.
 
@@ -41,6 +43,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# The project's own top-level packages: how many of their modules a command imports depends on the
+# commit alone; the count of all modules also depends on the installed packages' versions.
+PROJECT = ("hil", "controller", "sim_ecu")
 
 COMMANDS = (
     ("import hil.cli", ["-c", "import hil.cli"]),
@@ -117,7 +122,10 @@ def main(argv: list[str] | None = None) -> int:
         for name, cmd in COMMANDS:
             mods = _once(tree, cmd, importtime=True)[2]
             runs = [] if args.modules else [_once(tree, cmd, importtime=False) for _ in range(repeat)]
-            row = ([label] if len(trees) > 1 else []) + [f"`{name}`", "yes" if "pydantic" in mods else "no", str(len(mods))]
+            own = sum(n.split(".")[0] in PROJECT for n in mods)
+            row = ([label] if len(trees) > 1 else []) + [f"`{name}`", "yes" if "pydantic" in mods else "no", str(own)]
+            if not args.modules:
+                row.append(str(len(mods)))
             if not args.modules:
                 cpu = [r[0] for r in runs]
                 wall = [r[1] for r in runs]
@@ -125,9 +133,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"{statistics.median(wall):.2f} / {_pct(wall, 0.9):.2f}"]
                 row.append(f"{mods.get('hil.cli', 0) / 1e6:.2f}" if name == "import hil.cli" else "")
             rows.append(row)
-    head = (["commit"] if len(trees) > 1 else []) + ["command", "pydantic imported", "modules imported"]
+    head = (["commit"] if len(trees) > 1 else []) + ["command", "pydantic imported", "the project's modules imported"]
     if not args.modules:
-        head += [f"CPU s, median / p90 of {repeat}", f"wall s, median / p90 of {repeat}", "`-X importtime` of hil.cli, s"]
+        head += ["all modules imported", f"CPU s, median / p90 of {repeat}", f"wall s, median / p90 of {repeat}", "`-X importtime` of hil.cli, s"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     if not args.modules:
