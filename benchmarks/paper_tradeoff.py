@@ -39,6 +39,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 # name -> (controller, controller options, horizon ms or None, the DYC variant it is judged against)
 _D = "dyc"
+YAW_SCALES = (0.01, 0.03, 0.1, 0.3)
+
+
+def _yaw_weights(scale: float) -> tuple[str, ...]:
+    """Table 4's yaw weights (W_beta 0.2, W_omega 20) times `scale`, as controller options."""
+    return (f"w_beta={0.2 * scale:g}", f"w_yaw_rate={20.0 * scale:g}")
+
+
 VARIANTS = {
     "off": ("off", (), None, None),
     "dyc": ("dyc", (), None, None),
@@ -58,6 +66,14 @@ VARIANTS = {
     # beyond Table 4: the yaw weights in every mode (the paper's DYC plus the roll term)
     **{f"yaw-always-x{s:g}": ("yric", ("yaw_weights_every_mode=true", f"ltr_weight_scale={s:g}"), None, _D)
        for s in (0.25, 1, 4, 16)},
+    # Table 4's yaw weights [W_beta, W_omega] times S against W_Fx, for DYC and YRIC alike (the paper
+    # keeps DYC's yaw weights equal to YRIC's). The paper gives the weights no units: read in deg
+    # (ours, S = 1) or in rad (S = 1/3283, where DYC does nothing at W_Fx per N^2) they bracket S.
+    "dyc-rad": ("dyc", ("weight_units=rad",), None, None),
+    **{f"dyc-yaw-x{s:g}": ("dyc", _yaw_weights(s), None, None) for s in YAW_SCALES},
+    **{f"yric-yaw-x{s:g}": ("yric", _yaw_weights(s), None, f"dyc-yaw-x{s:g}") for s in YAW_SCALES},
+    **{f"yric-yaw-x{s:g}-wltr-x{k:g}": ("yric", _yaw_weights(s) + (f"ltr_weight_scale={k:g}",), None,
+                                          f"dyc-yaw-x{s:g}") for s in YAW_SCALES for k in (1.5, 2, 3, 4)},
 }
 TRADEOFF = ("off", "dyc", "yric", "yric-wltr-x0.25", "yric-wltr-x0.5", "yric-wltr-x2", "yric-wltr-x4",
             "yric-wltr-x8", "yric-wltr-x16", "yric-h100", "yric-h200", "yric-loads", "yric-loads-x4",
