@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -443,3 +444,34 @@ def test_decode_csv_times_absolute_or_relative(run_log, tmp_path):
     assert [x.split(",")[1:] for x in rows["absolute"][1:]] == [x.split(",")[1:] for x in rows["relative"][1:]]
     r = hil("decode", run_log, "--csv", tmp_path / "x.csv", "--time", "epoch")
     assert r.returncode == 2 and "invalid choice: 'epoch'" in r.stderr
+
+
+def _option_help(argv: list[str], option: str) -> str:
+    """The help text `hil ARGV --help` prints for `option` (an option, or a positional's metavar),
+    on one line."""
+    r = subprocess.run([sys.executable, "-m", "hil", *argv, "--help"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300, env=dict(os.environ, COLUMNS="100"))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.split("\noptions:", 1)[0].splitlines() if not option.startswith("-") else r.stdout.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(f"  {option}"))
+    block = [lines[start]]
+    for ln in lines[start + 1:]:
+        if not ln.startswith(" " * 10) or not ln.strip():
+            break
+        block.append(ln)
+    return " ".join(" ".join(block).split())
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["run"], "--profile"), (["node", "controller"], "--profile"), (["bench"], "--profile"),
+    (["bench", "commission"], "--profile"), (["bench", "commission"], "--sim-profile"), (["decode"], "--profile"),
+    (["profile", "check"], "PROFILE.toml"), (["profile", "show"], "PROFILE.toml"),
+    (["profile", "export-dbc"], "PROFILE.toml")])
+def test_every_profile_option_lists_every_shipped_profile(argv, option):
+    """Every command that takes a profile names all six shipped ones in its help (`hil bench
+    --profile odrive` works; its help used to list three)."""
+    shipped = sorted(p.stem for p in (ROOT / "dbc" / "profiles").glob("*.toml"))
+    assert len(shipped) == 6
+    text = _option_help(argv, option)
+    missing = [n for n in shipped if not re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", text)]
+    assert missing == [], (argv, option, text)

@@ -120,17 +120,23 @@ def default_tick(profile) -> float:
 
 
 
-PROFILE_NOTES = {"yric": "default, our protocol", "yric-fd": "CAN FD at 1 ms"}
+PROFILE_NOTES = {"yric": "our protocol", "yric-fd": "CAN FD at 1 ms"}
 
 
-def shipped_profile_help() -> str:
-    """The shipped profiles' names for --profile's help, as dbc/profiles/ has them (read there,
-    without loading them: a help text is no reason to parse six TOML files)."""
+def shipped_profile_help(default: str | None = "yric") -> str:
+    """The shipped profiles' names for a --profile's help, as dbc/profiles/ has them (read there,
+    without loading them: a help text is no reason to parse six TOML files); `default`: the one
+    the option takes when omitted (None: the option has no default)."""
     import dbc
 
     names = sorted(q.stem for q in (Path(dbc.__file__).resolve().parent / "profiles").glob("*.toml"))
     first = [n for n in PROFILE_NOTES if n in names]
-    return ", ".join(f"{n} ({PROFILE_NOTES[n]})" if n in PROFILE_NOTES else n for n in first + [n for n in names if n not in first])
+
+    def note(n: str) -> str:
+        said = (["default"] if n == default else []) + ([PROFILE_NOTES[n]] if n in PROFILE_NOTES else [])
+        return f"{n} ({', '.join(said)})" if said else n
+
+    return ", ".join(note(n) for n in first + [n for n in names if n not in first])
 
 
 def config_from_args(args):
