@@ -246,7 +246,42 @@ def test_log_option_errors_are_one_line(tmp_path, argv, match, capsys):
 
 def test_log_help_shows_can_loggers_options():
     r = subprocess.run([sys.executable, "-m", "hil", "log", "--help"], capture_output=True, text=True, timeout=300)
-    for opt in ("-f LOG_FILE, --file_name LOG_FILE", "-a, --append", "-s BYTES, --file_size BYTES", "--filter ID:MASK",
+    for opt in ("-f LOG_FILE, --file_name LOG_FILE", "-a, --append", "-v", "-s BYTES, --file_size BYTES", "--filter ID:MASK",
                 "--active", "--passive", "-i INTERFACE", "-c CHANNEL", "-b B, --bitrate B", "--bus-kwargs", "--fd",
                 "--data-bitrate", "--app-name"):
         assert opt in r.stdout, opt
+
+
+def test_bus_kwargs_takes_several_values_after_one_flag_as_can_logger(tmp_path, capsys):
+    """`--bus-kwargs A=1 B=2`, python -m can.logger's spelling (nargs +), and the flag repeated:
+    every value reaches the bus options (an unknown second one is named in the one-line error)."""
+    chan = f"bk-{uuid.uuid4().hex[:6]}"
+    rc = main(["log", "-i", "virtual", "-c", chan, "--bus-kwargs", "receive_own_messages=true", "preserve_timestamps=false",
+               "-f", str(tmp_path / "a.log"), "--duration", "0.1"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    _one_line_error(capsys, ["log", "-i", "virtual", "-c", chan, "--bus-kwargs", "receive_own_messages=true", "nosuch=1",
+                             "-f", str(tmp_path / "b.log"), "--duration", "0.1"], "--bus-opt nosuch")
+    _one_line_error(capsys, ["log", "-i", "virtual", "-c", chan, "--bus-kwargs", "receive_own_messages=true",
+                             "--bus-opt", "nosuch=1", "-f", str(tmp_path / "b.log"), "--duration", "0.1"], "--bus-opt nosuch")
+    # a positional after the list is not taken for a KEY=VALUE silently: one line saying what to do
+    rc = main(["replay", "--bus", f"virtual:{chan}", "--bus-kwargs", "receive_own_messages=true", str(tmp_path / "a.log")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "end the list with --" in err[0], err
+
+
+def test_log_v_sets_python_cans_logging_level_as_can_logger(tmp_path, capsys):
+    import logging
+
+    logger = logging.getLogger("can")
+    before, handlers = logger.level, list(logger.handlers)
+    try:
+        for flag, level in (("-v", logging.INFO), ("-vv", logging.DEBUG)):
+            rc = main(["log", "--bus", f"virtual:v-{uuid.uuid4().hex[:6]}", flag, "-f", str(tmp_path / "v.log"),
+                       "--duration", "0.1"])
+            err = capsys.readouterr().err
+            assert rc == 0, err
+            assert logger.level == level and logger.handlers
+    finally:
+        logger.setLevel(before)
+        logger.handlers[:] = handlers

@@ -150,7 +150,9 @@ def enlarge_receive_buffer(bus: can.BusABC, nbytes: int = 8 << 20) -> int | None
 def _bus_option(text: str) -> tuple[str, Any]:
     key, sep, value = text.partition("=")
     if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+        hint = "" if sep else " (it takes every KEY=VALUE after it, as python -m can.logger's: give a positional " \
+                              "argument before it, or end the list with --)"
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}{hint}")
     low = value.lower()
     if low in ("true", "yes", "on"):
         return key, True
@@ -208,8 +210,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, required: bool = False
     parser.add_argument("-c", "--channel", metavar="CHANNEL", default=None, help="python-can channel")
     parser.add_argument("-b", "--bitrate", type=ranged("bitrate"), metavar="B", default=None,
                         help="bit rate in bit/s passed to the adapter (default: adapter/python-can config)")
-    parser.add_argument("--bus-opt", "--bus-kwargs", dest="bus_opt", type=_bus_option, action="append", default=[],
-                        metavar="KEY=VALUE", help="extra keyword for can.Bus (repeatable), e.g. --bus-kwargs fd=false")
+    # nargs="+" as python -m can.logger's --bus-kwargs (`--bus-kwargs app_name=X serial=1234`), and
+    # repeatable as before: "extend" collects both spellings
+    parser.add_argument("--bus-opt", "--bus-kwargs", dest="bus_opt", type=_bus_option, action="extend", nargs="+",
+                        default=[], metavar="KEY=VALUE",
+                        help="extra keywords for can.Bus, as python -m can.logger's: one or more after the flag, "
+                             "the flag repeatable, e.g. --bus-kwargs receive_own_messages=true fd=false")
     add_fd_arguments(parser, fd_help)
     parser.set_defaults(_bus_required=required, _bus_default=default)
 

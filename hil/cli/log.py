@@ -1,7 +1,7 @@
 """`hil log`: record every frame on a bus to a file (format from the suffix). Never sends.
 
 A drop-in for `python -m can.logger`: the same options with the same meaning (`-f/--file_name`,
-`-a/--append`, `-s/--file_size` through python-can's `SizedRotatingLogger`, `--filter ID:MASK`
+`-a/--append`, `-v`, `-s/--file_size` through python-can's `SizedRotatingLogger`, `--filter ID:MASK`
 and `ID~MASK` in hex, `--active/--passive`, `-i/-c/-b/--bus-kwargs`), no file: every frame
 printed to standard output (python-can's `Printer`). The frames are written as python-can
 received them (Rx, or Tx for a frame this host sent where the interface tells, e.g. SocketCAN).
@@ -47,7 +47,25 @@ def _matches(msg, filters: list[dict]) -> bool:
     return False
 
 
+def _set_can_logging(verbose: int) -> None:
+    """`-v`, as python -m can.logger's: python-can's own log messages from "info" (-v) or "debug"
+    (-vv) on, on standard error (its default is "warning")."""
+    if not verbose:
+        return
+    import logging
+
+    import can
+
+    can.set_logging_level(["warning", "info", "debug", "subdebug"][min(3, verbose)])
+    logger = logging.getLogger("can")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(name)s: %(levelname)s: %(message)s"))
+        logger.addHandler(handler)
+
+
 def run(args) -> int:
+    _set_can_logging(args.verbose)
     if args.duration is not None and args.duration <= 0:
         raise HilError("--duration must be positive")
     if args.output is not None and args.file_name is not None:
@@ -139,6 +157,9 @@ def add_subparser(subparsers) -> None:
                    help=f"log file, suffix one of {' '.join(FORMATS)} (text formats also .gz); "
                         "omitted: every frame printed to standard output, as python -m can.logger")
     p.add_argument("-o", "--output", metavar="FILE", default=None, help="the same as -f")
+    p.add_argument("-v", dest="verbose", action="count", default=0,
+                   help="python-can's own messages on standard error: -v from info on, -vv from debug on "
+                        "(as python -m can.logger)")
     p.add_argument("-a", "--append", action="store_true", help="append to the log file if it already exists")
     p.add_argument("-s", "--file_size", "--file-size", dest="file_size", type=ranged("count"), metavar="BYTES", default=0,
                    help=f"rotate the log file when it reaches BYTES (python-can's SizedRotatingLogger: "
