@@ -475,3 +475,20 @@ def test_every_profile_option_lists_every_shipped_profile(argv, option):
     text = _option_help(argv, option)
     missing = [n for n in shipped if not re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", text)]
     assert missing == [], (argv, option, text)
+
+
+def test_replay_says_what_an_omitted_bus_means_and_refuses_playback_flags_without_one(run_log, tmp_path):
+    """`hil replay LOG` without a bus re-runs the controller offline (its help said "omitted:
+    python-can's configuration", which it never opened); -c alone plays onto python-can's
+    configured interface; a playback flag without a bus is refused, not ignored."""
+    text = _option_help(["replay"], "--bus SPEC")
+    assert "omitted: no playback" in text and "python-can's configuration (CAN_INTERFACE" not in text
+    r = hil("replay", run_log, "--rate", "5")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "hil: error: --rate is for playback onto a bus: give --bus SPEC (or -i/-c); without one the controller is "
+        "re-run offline"]
+    env = dict(_run_env(tmp_path), CAN_INTERFACE="virtual")
+    r = subprocess.run([sys.executable, "-m", "hil", "replay", str(run_log), "-c", "rp-c", "--rate", "100"],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("replayed ") and "python-can's configured interface, channel rp-c" in r.stdout

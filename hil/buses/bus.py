@@ -187,22 +187,26 @@ def fd_bus_options(args: argparse.Namespace) -> dict:
     return out
 
 
+OMITTED_BUS = "python-can's configuration (CAN_INTERFACE, ~/can.conf)"
+
+
 def add_bus_arguments(parser: argparse.ArgumentParser, *, required: bool = False, default: str | None = None,
-                      fd_help: str | None = None) -> None:
+                      fd_help: str | None = None, omitted: str = OMITTED_BUS) -> None:
     """The bus options, spelled the same in every command.
 
     `--bus INTERFACE[:CHANNEL]`, or python-can's own flags (`-i/--interface`, `-c/--channel`,
     `-b/--bitrate`, `--bus-kwargs KEY=VALUE`, as `python -m can.logger` takes them);
     `--bus-opt` is the same as `--bus-kwargs`. `merge_bus_flags` folds -i/-c into `--bus`.
     CAN FD: `--fd` (python-can's fd=True; `fd_help` says what else it selects in a command) and
-    `--data-bitrate B` (`fd_bus_options`).
+    `--data-bitrate B` (`fd_bus_options`). `omitted`: what the command does without a bus (its
+    help says so).
     """
     parser.add_argument(
         "--bus",
         metavar="SPEC",
         default=default,
         help="INTERFACE[:CHANNEL], e.g. virtual, socketcan:vcan0, pcan:PCAN_USBBUS1, "
-        "slcan:/dev/ttyACM0@115200; omitted: python-can's configuration (CAN_INTERFACE, ~/can.conf)"
+        f"slcan:/dev/ttyACM0@115200; omitted: {omitted}"
         + (" (required, or -i/-c)" if required else ""),
     )
     parser.add_argument("-i", "--interface", metavar="INTERFACE", default=None,

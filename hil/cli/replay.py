@@ -231,15 +231,21 @@ def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict 
 
 
 def cmd_replay(args) -> int:
-    if args.bus:
+    opts = dict(args.bus_opt or [])
+    if args.bus or "channel" in opts:  # --bus, -i [-c], or -c alone (python-can's configured interface)
         from hil.buses.bus import check_bus_options, fd_bus_options, merge_bus_options
 
-        opts = dict(args.bus_opt or [])
         check_bus_options(args.bus, opts)
         n, partial = replay_onto_bus(args.log, args.bus, args.bitrate, args.rate,
                                      merge_bus_options(opts, fd_bus_options(args), "--fd"))
-        print(f"replayed {n} frames onto {args.bus}" + (" (the log is partial)" if partial else ""))
+        where = args.bus or f"python-can's configured interface, channel {opts['channel']}"
+        print(f"replayed {n} frames onto {where}" + (" (the log is partial)" if partial else ""))
         return 1 if partial else 0
+    for given, what in ((opts, "--bus-kwargs"), (args.bitrate, "-b/--bitrate"), (args.data_bitrate, "--data-bitrate"),
+                        (args.rate != 1.0, "--rate")):
+        if given:
+            raise HilError(f"{what} is for playback onto a bus: give --bus SPEC (or -i/-c); without one the "
+                           "controller is re-run offline")
     profile = "yric-fd" if args.fd else None
     state = logged_state(args.log, _own_port(profile)) if args.state == "auto" else args.state
     steps, diffs, report = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
@@ -294,5 +300,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--rate", type=ranged("replay_speed"), default=1.0, metavar="FACTOR",
                    help="with --bus: playback rate, 1 = as recorded, 2 = twice as fast (--speed is km/h in the other commands)")
     add_bus_arguments(p, fd_help="a log of the CAN FD protocol (profile yric-fd); with --bus, the bus opened with "
-                                 "python-can's fd=True")
+                                 "python-can's fd=True",
+                      omitted="no playback: the controller is re-run offline on the log (-c CHANNEL alone: played "
+                              "onto python-can's configured interface, on that channel)")
     p.set_defaults(func=cmd_replay)
