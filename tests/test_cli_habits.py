@@ -492,3 +492,20 @@ def test_replay_says_what_an_omitted_bus_means_and_refuses_playback_flags_withou
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("replayed ") and "python-can's configured interface, channel rp-c" in r.stdout
+
+
+def test_lockstep_logs_same_bytes_every_time_asc_but_its_date_line(tmp_path):
+    """docs/logging.md: two runs give the same bytes in .log and .blf; two .asc logs differ in
+    python-can's `date ...` header line only (the wall-clock time the file was made)."""
+    logs = {}
+    for k in (1, 2):
+        for suffix in (".log", ".blf", ".asc"):
+            out = tmp_path / f"r{k}{suffix}"
+            r = hil("run", "--duration", "0.2", "--log", out)
+            assert r.returncode == 0, r.stderr
+            logs[k, suffix] = out.read_bytes()
+    assert logs[1, ".log"] == logs[2, ".log"] and logs[1, ".blf"] == logs[2, ".blf"]
+    a, b = (logs[k, ".asc"].decode().splitlines() for k in (1, 2))
+    assert len(a) == len(b) > 100
+    differ = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    assert all(a[i].startswith("date ") for i in differ), [a[i] for i in differ]
