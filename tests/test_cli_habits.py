@@ -509,3 +509,26 @@ def test_lockstep_logs_same_bytes_every_time_asc_but_its_date_line(tmp_path):
     assert len(a) == len(b) > 100
     differ = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
     assert all(a[i].startswith("date ") for i in differ), [a[i] for i in differ]
+
+
+@pytest.mark.parametrize("flag", ["--controller-option", "--tick", "--controller-period", "--mpc-dt", "--horizon",
+                                  "--delay-compensation"])
+def test_run_and_replay_describe_the_controller_flags_identically(flag):
+    """One `add_controller_arguments` for both: the same help, and the same ranges (a value one
+    takes the other takes; a value one refuses the other refuses in the same words)."""
+    assert _option_help(["run"], flag) == _option_help(["replay"], flag)
+    from hil.cli import build_parser
+
+    sub = next(a for a in build_parser()._subparsers._group_actions).choices
+    run, replay = (next(a for a in sub[c]._actions if flag in a.option_strings) for c in ("run", "replay"))
+    assert (run.default, run.choices, run.metavar, run.nargs) == (replay.default, replay.choices, replay.metavar,
+                                                                   replay.nargs)
+
+    def outcome(action, text):
+        try:
+            return action.type(text) if action.type else text
+        except Exception as exc:  # argparse's ArgumentTypeError: the refusal's words
+            return f"refused: {exc}"
+
+    samples = ["0", "0.5", "1", "2", "4", "20", "50", "1000", "-1", "nan", "inf", "x", "ltr_max=0.5"]
+    assert [outcome(run, v) for v in samples] == [outcome(replay, v) for v in samples]

@@ -231,6 +231,8 @@ def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict 
 
 
 def cmd_replay(args) -> int:
+    from hil.loop.options import controller_settings
+
     opts = dict(args.bus_opt or [])
     if args.bus or "channel" in opts:  # --bus, -i [-c], or -c alone (python-can's configured interface)
         from hil.buses.bus import check_bus_options, fd_bus_options, merge_bus_options
@@ -249,7 +251,8 @@ def cmd_replay(args) -> int:
     profile = "yric-fd" if args.fd else None
     state = logged_state(args.log, _own_port(profile)) if args.state == "auto" else args.state
     steps, diffs, report = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
-                                          profile, state=state, run_options=_run_options(args))
+                                          profile, state=state,
+                                          run_options=controller_settings(args, profile))
     for line in report:
         print(line)
     print(f"{steps} steps replayed with a fresh '{args.controller}' controller on {state} states: {diffs} "
@@ -260,43 +263,27 @@ def cmd_replay(args) -> int:
     return 1 if diffs else 0
 
 
-def _run_options(args) -> dict:
-    """The logged run's controller settings given on the command line, as RunConfig fields."""
-    opts = {"mpc_dt": args.mpc_dt / 1e3, "controller_options": tuple(args.controller_option),
-            "delay_compensation": args.delay_compensation == "on"}
-    if args.tick is not None:
-        opts["tick"] = args.tick / 1e3
-    if args.controller_period is not None:
-        opts["controller_period"] = args.controller_period / 1e3
-    if args.horizon is not None:
-        opts["horizon"] = args.horizon / 1e3
-    return opts
-
-
 def add_subparser(sub) -> None:
     from hil.buses.bus import add_bus_arguments
+    from hil.loop.options import add_controller_arguments
 
-    p = sub.add_parser(NAME, help=HELP, description=__doc__.split("\n\n")[0])
+    p = sub.add_parser(NAME, help=HELP, description=__doc__.split("\n\n")[0],
+                       epilog="The controller's flags (--controller, --controller-option, --tick, --controller-period, "
+                              "--mpc-dt, --horizon, --delay-compensation) are `hil run`'s: give the logged run's own, "
+                              "a replay reproduces the log only with them.")
     p.add_argument("log", metavar="LOG")
     p.add_argument("--controller", default="yric", choices=("yric", "yric-roll-yaw", "dyc", "dyc-gated", "off"),
                    help="the controller the log was recorded with (default yric)")
-    # the logged run's controller settings, as `hil run`'s (a replay must use the run's own)
-    p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="as the run's `hil run --controller-option` (repeatable)")
-    p.add_argument("--tick", type=ranged("tick_ms"), default=None, metavar="MS",
-                   help="the run's tick, ms (default: 2, 1 with --fd)")
-    p.add_argument("--controller-period", type=ranged("controller_period_ms"), default=None, metavar="MS",
-                   help="the run's controller period, ms (default: the command period)")
-    p.add_argument("--mpc-dt", type=ranged("mpc_dt_ms"), default=1.0, metavar="MS", help="the run's MPC sample T, ms")
-    p.add_argument("--horizon", type=ranged("horizon_ms"), default=None, metavar="MS",
-                   help="the run's MPC horizon, ms (default: the paper's 50)")
-    p.add_argument("--delay-compensation", default="on", choices=("on", "off"), help="as the run's")
+    # the logged run's controller settings: `hil run`'s flags, the same help and ranges
+    add_controller_arguments(p)
     p.add_argument("--state", default="auto", choices=("auto", "truth", "estimated"),
                    help="what fed the logged controller's state (as `hil run --state`; estimated: the estimator "
                         "runs on the logged sensor frames and its frames are compared too; auto, the default: "
                         "estimated when the log has the estimator's CTRL_EST_STATE frames, else truth)")
-    p.add_argument("--tolerance", type=ranged("tolerance"), default=0.0, help="allowed difference per signal (default 0)")
-    p.add_argument("--max-report", type=ranged("count"), default=50)
+    p.add_argument("--tolerance", type=ranged("tolerance"), default=0.0, metavar="X",
+                   help="allowed difference per compared signal, in its unit (default 0)")
+    p.add_argument("--max-report", type=ranged("count"), default=50, metavar="N",
+                   help="print at most N differences (default 50; all are counted)")
     p.add_argument("--rate", type=ranged("replay_speed"), default=1.0, metavar="FACTOR",
                    help="with --bus: playback rate, 1 = as recorded, 2 = twice as fast (--speed is km/h in the other commands)")
     add_bus_arguments(p, fd_help="a log of the CAN FD protocol (profile yric-fd); with --bus, the bus opened with "

@@ -22,6 +22,39 @@ class _Given(argparse.Action):
 
 
 
+def add_controller_arguments(p) -> None:
+    """The controller's settings, the same flags with the same help and ranges on every command
+    that builds a controller: `hil run` (and `hil node`, a sweep point, through
+    `add_run_arguments`) and `hil replay` (which must be given the logged run's own).
+    `controller_settings` turns them into the run's `RunConfig` fields."""
+    p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a controller setting over the default (repeatable; e.g. ltr_output=loads, "
+                        "ltr_weight_formula=rising, ltr_max=0.5, w_fx=0.001, refresh_every=1; see docs/controller.md)")
+    p.add_argument("--tick", type=ranged("tick_ms"), default=None, metavar="MS",
+                   help="base step of every node, ms (default: 2, or the profile's command period if shorter: "
+                        "1 with --fd)")
+    p.add_argument("--controller-period", type=ranged("controller_period_ms"), default=None, metavar="MS",
+                   help="controller period, ms: a whole multiple of the profile's command cycle, at which the "
+                        "wheel commands still go out, the last one re-sent (default: the cycle, 2 ms)")
+    p.add_argument("--mpc-dt", type=ranged("mpc_dt_ms"), default=1.0, metavar="MS", help="MPC sample T, ms (paper: 1)")
+    p.add_argument("--horizon", type=ranged("horizon_ms"), default=None, metavar="MS",
+                   help="MPC prediction horizon Np T, ms (default: the paper's 50)")
+    p.add_argument("--delay-compensation", default="on", choices=("on", "off"),
+                   help="predict the state over the loop delay before solving (default on)")
+
+
+def controller_settings(args, profile: str | None) -> dict:
+    """`add_controller_arguments`' parsed flags as the run's `RunConfig` fields (SI: s), the one
+    place that converts them: tick (default: `default_tick(profile)`), controller_period, mpc_dt,
+    horizon, delay_compensation, controller_options."""
+    return {"tick": args.tick / 1e3 if args.tick is not None else default_tick(profile),
+            "controller_period": args.controller_period / 1e3 if args.controller_period else None,
+            "mpc_dt": args.mpc_dt / 1e3,
+            "horizon": args.horizon / 1e3 if args.horizon else None,
+            "delay_compensation": args.delay_compensation == "on",
+            "controller_options": tuple(args.controller_option or ())}
+
+
 def add_run_arguments(p) -> None:
     """Every option of a run, on `p` (`hil run`, `hil node`, a sweep point's parser):
     long because it is the flat table of the options with their help, in the order `--help`
@@ -38,9 +71,6 @@ def add_run_arguments(p) -> None:
                    help="yric (the paper's), yric-roll-yaw (Roll mode keeping the yaw weights, not the paper's), dyc (the same MPC with the roll weights zero and the yaw weights at "
                         "every step, the paper's DYC), dyc-gated (the yaw weights only where YRIC's decision "
                         "layer applies them), off (no control)")
-    p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="a controller setting over the default (repeatable; e.g. ltr_output=loads, "
-                        "ltr_weight_formula=rising, ltr_max=0.5, w_fx=0.001, refresh_every=1; see docs/controller.md)")
     p.add_argument("--mirror", action="store_true",
                    help="the scenario reflected left-right (steering, path, lanes, start; a symmetry check)")
     from hil.buses.bus import add_bus_arguments
@@ -61,17 +91,7 @@ def add_run_arguments(p) -> None:
 
     add_realtime_arguments(p, "the --mode realtime loop")
     p.add_argument("--duration", type=ranged("duration_s"), default=None, metavar="S", help="default: the scenario's")
-    p.add_argument("--tick", type=ranged("tick_ms"), default=None, metavar="MS",
-                   help="base step of every node, ms (default: 2, or the profile's command period if shorter: "
-                        "1 with --fd)")
-    p.add_argument("--controller-period", type=ranged("controller_period_ms"), default=None, metavar="MS",
-                   help="controller period, ms: a whole multiple of the profile's command cycle, at which the "
-                        "wheel commands still go out, the last one re-sent (default: the cycle, 2 ms)")
-    p.add_argument("--mpc-dt", type=ranged("mpc_dt_ms"), default=1.0, metavar="MS", help="MPC sample T, ms (paper: 1)")
-    p.add_argument("--horizon", type=ranged("horizon_ms"), default=None, metavar="MS",
-                   help="MPC prediction horizon Np T, ms (default: the paper's 50)")
-    p.add_argument("--delay-compensation", default="on", choices=("on", "off"),
-                   help="predict the state over the loop delay before solving (default on)")
+    add_controller_arguments(p)
     p.add_argument("--stability-params", default=None, metavar="JSON",
                    help="k1/c1/phi_cr/phi_dot_cr from `hil phase-plane --write-params` instead of the paper's")
     p.add_argument("--profile", default=None, metavar="PROFILE",
@@ -150,7 +170,6 @@ def config_from_args(args):
             params = params.with_stability(load_stability_params(args.stability_params))
         except (OSError, ValueError, TypeError) as exc:
             raise HilError(f"cannot read stability parameters {args.stability_params}: {exc}") from None
-    cp = args.controller_period / 1e3 if args.controller_period else None
     from hil.loop.runner import is_scenario_file
     from hil.validate import bus_options
 
@@ -164,12 +183,10 @@ def config_from_args(args):
         if profile not in (None, "yric-fd"):
             raise HilError(f"--fd selects profile yric-fd; it cannot be combined with --profile {profile}")
         profile = "yric-fd"
-    tick = args.tick / 1e3 if args.tick is not None else default_tick(profile)
     return RunConfig(scenario=args.scenario, speed_kmh=args.speed, mu=args.mu, controller=args.controller,
                      bus_opts=bus_opts, scenario_overrides=overrides,
                      bus=args.bus if args.bus is not None else "local", bitrate=args.bitrate, data_bitrate=getattr(args, "data_bitrate", None),
-                     mode=args.mode, duration=args.duration, tick=tick, controller_period=cp, mpc_dt=args.mpc_dt / 1e3,
-                     delay_compensation=getattr(args, "delay_compensation", "on") == "on",
+                     mode=args.mode, duration=args.duration, **controller_settings(args, profile),
                      log=getattr(args, "log", None), params=params, progress=True,
                      processes=getattr(args, "processes", False), stability_params_file=args.stability_params,
                      ack_timeout=getattr(args, "ack_timeout", 5.0), profile=profile,
@@ -177,6 +194,4 @@ def config_from_args(args):
                      state=getattr(args, "state", "truth"), sensors=getattr(args, "sensors", None),
                      sensor_seed=getattr(args, "sensor_seed", 0),
                      imu_bias=tuple(getattr(args, "imu_bias", None) or (0.0, 0.0, 0.0, 0.0)),
-                     horizon=args.horizon / 1e3 if getattr(args, "horizon", None) else None,
-                     controller_options=tuple(getattr(args, "controller_option", None) or ()),
                      realtime=policy_from_args(args) if args.mode == "realtime" else None)
