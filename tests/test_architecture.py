@@ -206,7 +206,6 @@ def test_the_architecture_diagram_is_the_source_graph():
 LONG_LINES = 60
 LONG_FUNCTIONS: dict[str, str] = {
     "hil/cli/run.py::format_metrics": "the flat list of the summary's lines in printed order (docstring)",
-    "hil/loop/options.py::add_run_arguments": "the flat table of a run's options (docstring)",
     "hil/validate.py::text_nesting": "one character scanner sharing its state across branches (docstring)",
     "hil/profiles/schema.py::_Checker.run": "the checker's order of parts in one place (docstring)",
 }
