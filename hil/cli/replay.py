@@ -79,13 +79,15 @@ def compared_signals(port) -> dict[str, tuple[str, ...]]:
 
 
 def replay_offline(path: str, controller: str, tolerance: float, max_report: int,
-                   profile: str | None = None, state: str = "truth", run_options: dict | None = None
-                   ) -> tuple[int, int, list[str]]:
+                   profile: str | None = None, state: str = "auto", run_options: dict | None = None
+                   ) -> tuple[int, int, list[str], str]:
     """Replay the log at `path` through a fresh `controller` and compare its commands with the
-    logged ones: (steps replayed, differences, the first `max_report` report lines). Its steps:
-    the profile's own protocol, what is compared, the node fed from the log, the comparison.
-    `run_options`: the run's controller settings as `RunConfig` fields (tick, controller_period,
-    horizon, mpc_dt, controller_options, delay_compensation): a replay must use the logged run's."""
+    logged ones: (steps replayed, differences, the first `max_report` report lines, the state
+    source replayed on). Its steps: the profile's own protocol, the state source (`state` "auto":
+    `logged_state`, the one place it is decided), what is compared, the node fed from the log,
+    the comparison. `run_options`: the run's controller settings as `RunConfig` fields (tick,
+    controller_period, horizon, mpc_dt, controller_options, delay_compensation;
+    `hil.loop.options.controller_settings`): a replay must use the logged run's."""
     from hil.logs.logio import LogReadStats, report_problems
     from hil.protocol.codec import Codec
 
@@ -109,18 +111,34 @@ def replay_offline(path: str, controller: str, tolerance: float, max_report: int
     if partial:
         diffs += 1  # a partial log: never a clean replay
         report.append(f"{path}: the log is truncated or garbled; steps after the damage were not compared")
-    return steps, diffs, report
+    return steps, diffs, report, state
+
+
+ESTIMATE_WINDOW_CYCLES = 100  # CTRL_EST_STATE cycles looked at by `logged_state` (1 s at the DBC's 10 ms)
 
 
 def logged_state(path: str, port) -> str:
-    """What fed the logged controller's state: "estimated" when the log carries the estimator's
-    CTRL_EST_STATE frames, else "truth" (a truth-fed run sends none)."""
+    """What fed the logged controller's state, from the start of the log only: "estimated" at the
+    first CTRL_EST_STATE frame, "truth" once the log's time has passed its first frame's by
+    ESTIMATE_WINDOW_CYCLES of that message's DBC cycle (1 s at 10 ms) without one, or at the end
+    of a shorter log. A controller on estimates sends CTRL_EST_STATE every cycle from its first
+    estimated step (in our runs from 10 ms on); a truth-fed one never sends it. So neither source
+    needs a full pass over the log before the replay's own: a long truth-fed log costs one
+    second of it. (A log cut so that its first second holds no estimate, e.g. a capture started
+    after a bus gap, reads as truth: give --state estimated.)"""
     from hil.logs.logio import LogReadStats, read_log
 
+    window = ESTIMATE_WINDOW_CYCLES * (port.own_protocol.cycle_time("CTRL_EST_STATE") or 0.010)
     est_id = port.own_protocol.frame_id("CTRL_EST_STATE")
+    t0 = None
     for msg in read_log(path, LogReadStats()):
-        if msg.arbitration_id == est_id and not msg.is_error_frame:
+        if msg.is_error_frame:
+            continue
+        if msg.arbitration_id == est_id:
             return "estimated"
+        t0 = msg.timestamp if t0 is None else t0
+        if msg.timestamp - t0 > window:
+            return "truth"
     return "truth"
 
 
@@ -249,9 +267,8 @@ def cmd_replay(args) -> int:
             raise HilError(f"{what} is for playback onto a bus: give --bus SPEC (or -i/-c); without one the "
                            "controller is re-run offline")
     profile = "yric-fd" if args.fd else None
-    state = logged_state(args.log, _own_port(profile)) if args.state == "auto" else args.state
-    steps, diffs, report = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
-                                          profile, state=state,
+    steps, diffs, report, state = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
+                                                 profile, state=args.state,
                                           run_options=controller_settings(args, profile))
     for line in report:
         print(line)
