@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import can
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -138,3 +139,101 @@ def test_a_corrupt_copy_is_not_taken_for_the_frame_it_was_copied_from():
     bad = can.Message(arbitration_id=FRAMES[1].arbitration_id, is_extended_id=False, data=data)
     assert rx.check(bad, 0.002)[0] is FrameStatus.CRC
     assert rx.accept(FRAMES[1], 0.004) is not None
+
+
+# -- the cases where the inlined accept could part from `_accept`, one by one ------------------
+# The property test above draws them at random; these are each set up so that the fast path is
+# really tried (a counter reference, no resynchronisation), and held against two references: the
+# checks one by one on the generated checker, and on cantools' decode (a protocol without the
+# generated functions). Cases it does not draw: a DLC longer than the message, a payload with a
+# valid CRC but a signal outside its DBC range, a counter jump with a valid CRC (exactly
+# max_delta_counter, one more, one more after a corrupt frame), a stale reference, the message's
+# ID as an extended ID, a remote request.
+SLOW = Protocol(fast=False)
+
+
+def _payload(k: int, counter: int, **raw) -> bytes:
+    """INV_FL_STATUS number k with `counter`, raw signal values forced (`raw`), and a valid CRC."""
+    info = PROTO.spec(STATUS)
+    data = bytes(FRAMES[k % len(FRAMES)].data)
+    for name, value in raw.items():
+        from hil.protocol.codec import BitField
+
+        data = BitField(info.message.get_signal_by_name(name), info.length).put(data, value)
+    data = info.counter.put(data, counter)
+    return info.crc.put(data, info.crc_of(data, counter))
+
+
+def _msg(data, **kw) -> can.Message:
+    return can.Message(arbitration_id=kw.pop("arbitration_id", PROTO.spec(STATUS).frame_id),
+                       is_extended_id=kw.pop("is_extended_id", False), data=bytes(data), **kw)
+
+
+GOOD = [(_msg(_payload(k, k)), 0.002 * k) for k in range(3)]  # counters 0, 1, 2 up to t = 4 ms
+
+
+def _flip(data: bytes, byte: int, bit: int = 0) -> bytes:
+    b = bytearray(data)
+    b[byte] ^= 1 << bit
+    return bytes(b)
+
+
+CASES = {  # name: the frames after GOOD (then the next good frame, counter 3 after them)
+    "dlc 7 (one byte long)": [(_msg(_payload(3, 3) + b"\x00"), 0.006)],
+    "dlc 5 (one byte short)": [(_msg(_payload(3, 3)[:5]), 0.006)],
+    "dlc 0": [(_msg(b""), 0.006)],
+    "bad CRC (payload bit)": [(_msg(_flip(_payload(3, 3), 3, 2)), 0.006)],
+    "bad CRC (CRC byte)": [(_msg(_flip(_payload(3, 3), 0, 7)), 0.006)],
+    "counter repeat": [(_msg(_payload(3, 2)), 0.006)],
+    "counter step back": [(_msg(_payload(3, 1)), 0.006)],
+    "counter + max_delta_counter (2 lost)": [(_msg(_payload(3, 5)), 0.006)],
+    "counter + max_delta_counter + 1": [(_msg(_payload(3, 6)), 0.006)],
+    "jump allowed by a corrupt frame": [(_msg(_flip(_payload(3, 3), 3)), 0.006), (_msg(_payload(4, 6)), 0.008)],
+    "counter wraps 15 -> 0": [(_msg(_payload(3, 15)), 0.006), (_msg(_payload(4, 0)), 0.008)],
+    "InvState raw 7 (DBC range 0..3)": [(_msg(_payload(3, 3, InvState=7)), 0.006)],
+    "InvState raw 4, then a repeat": [(_msg(_payload(3, 3, InvState=4)), 0.006), (_msg(_payload(3, 3, InvState=4)), 0.007)],
+    "stale reference, counter jump": [(_msg(_payload(3, 9)), 0.2)],
+    "unknown ID": [(_msg(bytes(6), arbitration_id=0x7F0), 0.006)],
+    "its ID as an extended ID": [(_msg(_payload(3, 3), is_extended_id=True), 0.006)],
+    "remote request": [(_msg(b"", is_remote_frame=True, dlc=6), 0.006)],
+    "error frame": [(_msg(_payload(3, 3), is_error_frame=True), 0.006)],
+    "NaN time": [(_msg(_payload(3, 3)), math.nan)],
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("sync_frames", [0, 1])
+def test_the_inlined_accept_agrees_with_the_reference_case_by_case(case, sync_frames):
+    kw = dict(names=[STATUS], sync_frames=sync_frames, recover_frames=2, max_consecutive_errors=2)
+    fast, ref, slow = Receiver(PROTO, **kw), Receiver(PROTO, **kw), Receiver(SLOW, **kw)
+    ref._check = ref._check_reference
+    after = (_msg(_payload(5, 4 if case == "counter wraps 15 -> 0" else 7)), 0.3)
+    frames = GOOD + CASES[case] + [after]
+    for frame, now in frames:
+        a, b, c = fast._check(frame, now), ref._check(frame, now), slow._check(frame, now)
+        assert (a[0], a[1] and a[1].name, a[2], a[3]) == (b[0], b[1] and b[1].name, b[2], b[3]), (case, frame)
+        assert (c[0], c[3]) == (a[0], a[3]), (case, frame)  # cantools' decode: the same verdict
+        if a[2] is not None:
+            assert c[2] == pytest.approx(a[2], abs=1e-9), case
+    assert _state(fast) == _state(ref), case
+    sf, ss = _state(fast)[STATUS], _state(slow)[STATUS]
+    assert sf[7] == ss[7] and sf[:2] + sf[3:7] == ss[:2] + ss[3:7], case  # every count, every state
+    assert (fast.stats.unknown, fast.stats.ignored) == (ref.stats.unknown, ref.stats.ignored) == (
+        slow.stats.unknown, slow.stats.ignored), case
+
+
+def test_the_cases_reach_the_fast_path_and_are_told_apart():
+    """The table is not vacuous: its cases end in the statuses they are named for (so a fast
+    path that wrongly accepted one would differ from the reference above)."""
+    want = {"dlc 7 (one byte long)": FrameStatus.LENGTH, "bad CRC (payload bit)": FrameStatus.CRC,
+            "counter repeat": FrameStatus.REPEAT, "counter + max_delta_counter + 1": FrameStatus.SEQUENCE,
+            "unknown ID": FrameStatus.UNKNOWN, "NaN time": FrameStatus.TIME}
+    for case, status in want.items():
+        rx = Receiver(PROTO, names=[STATUS], sync_frames=0)
+        for frame, now in GOOD:
+            assert rx._check(frame, now)[0] is FrameStatus.OK
+        assert rx._check(*CASES[case][-1])[0] is status, case
+    rx = Receiver(PROTO, names=[STATUS], sync_frames=0)
+    for frame, now in GOOD + CASES["InvState raw 7 (DBC range 0..3)"]:
+        r = rx._check(frame, now)
+    assert r[0] is FrameStatus.OK and r[2]["InvState"] == 7  # out of the DBC's range, yet taken: by all three paths
