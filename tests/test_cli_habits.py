@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -443,3 +444,91 @@ def test_decode_csv_times_absolute_or_relative(run_log, tmp_path):
     assert [x.split(",")[1:] for x in rows["absolute"][1:]] == [x.split(",")[1:] for x in rows["relative"][1:]]
     r = hil("decode", run_log, "--csv", tmp_path / "x.csv", "--time", "epoch")
     assert r.returncode == 2 and "invalid choice: 'epoch'" in r.stderr
+
+
+def _option_help(argv: list[str], option: str) -> str:
+    """The help text `hil ARGV --help` prints for `option` (an option, or a positional's metavar),
+    on one line."""
+    r = subprocess.run([sys.executable, "-m", "hil", *argv, "--help"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300, env=dict(os.environ, COLUMNS="100"))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.split("\noptions:", 1)[0].splitlines() if not option.startswith("-") else r.stdout.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(f"  {option}"))
+    block = [lines[start]]
+    for ln in lines[start + 1:]:
+        if not ln.startswith(" " * 10) or not ln.strip():
+            break
+        block.append(ln)
+    return " ".join(" ".join(block).split())
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["run"], "--profile"), (["node", "controller"], "--profile"), (["bench"], "--profile"),
+    (["bench", "commission"], "--profile"), (["bench", "commission"], "--sim-profile"), (["decode"], "--profile"),
+    (["profile", "check"], "PROFILE.toml"), (["profile", "show"], "PROFILE.toml"),
+    (["profile", "export-dbc"], "PROFILE.toml")])
+def test_every_profile_option_lists_every_shipped_profile(argv, option):
+    """Every command that takes a profile names all six shipped ones in its help (`hil bench
+    --profile odrive` works; its help used to list three)."""
+    shipped = sorted(p.stem for p in (ROOT / "dbc" / "profiles").glob("*.toml"))
+    assert len(shipped) == 6
+    text = _option_help(argv, option)
+    missing = [n for n in shipped if not re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", text)]
+    assert missing == [], (argv, option, text)
+
+
+def test_replay_says_what_an_omitted_bus_means_and_refuses_playback_flags_without_one(run_log, tmp_path):
+    """`hil replay LOG` without a bus re-runs the controller offline (its help said "omitted:
+    python-can's configuration", which it never opened); -c alone plays onto python-can's
+    configured interface; a playback flag without a bus is refused, not ignored."""
+    text = _option_help(["replay"], "--bus SPEC")
+    assert "omitted: no playback" in text and "python-can's configuration (CAN_INTERFACE" not in text
+    r = hil("replay", run_log, "--rate", "5")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "hil: error: --rate is for playback onto a bus: give --bus SPEC (or -i/-c); without one the controller is "
+        "re-run offline"]
+    env = dict(_run_env(tmp_path), CAN_INTERFACE="virtual")
+    r = subprocess.run([sys.executable, "-m", "hil", "replay", str(run_log), "-c", "rp-c", "--rate", "100"],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("replayed ") and "python-can's configured interface, channel rp-c" in r.stdout
+
+
+def test_lockstep_logs_same_bytes_every_time_asc_but_its_date_line(tmp_path):
+    """docs/logging.md: two runs give the same bytes in .log and .blf; two .asc logs differ in
+    python-can's `date ...` header line only (the wall-clock time the file was made)."""
+    logs = {}
+    for k in (1, 2):
+        for suffix in (".log", ".blf", ".asc"):
+            out = tmp_path / f"r{k}{suffix}"
+            r = hil("run", "--duration", "0.2", "--log", out)
+            assert r.returncode == 0, r.stderr
+            logs[k, suffix] = out.read_bytes()
+    assert logs[1, ".log"] == logs[2, ".log"] and logs[1, ".blf"] == logs[2, ".blf"]
+    a, b = (logs[k, ".asc"].decode().splitlines() for k in (1, 2))
+    assert len(a) == len(b) > 100
+    differ = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    assert all(a[i].startswith("date ") for i in differ), [a[i] for i in differ]
+
+
+@pytest.mark.parametrize("flag", ["--controller-option", "--tick", "--controller-period", "--mpc-dt", "--horizon",
+                                  "--delay-compensation"])
+def test_run_and_replay_describe_the_controller_flags_identically(flag):
+    """One `add_controller_arguments` for both: the same help, and the same ranges (a value one
+    takes the other takes; a value one refuses the other refuses in the same words)."""
+    assert _option_help(["run"], flag) == _option_help(["replay"], flag)
+    from hil.cli import build_parser
+
+    sub = next(a for a in build_parser()._subparsers._group_actions).choices
+    run, replay = (next(a for a in sub[c]._actions if flag in a.option_strings) for c in ("run", "replay"))
+    assert (run.default, run.choices, run.metavar, run.nargs) == (replay.default, replay.choices, replay.metavar,
+                                                                   replay.nargs)
+
+    def outcome(action, text):
+        try:
+            return action.type(text) if action.type else text
+        except Exception as exc:  # argparse's ArgumentTypeError: the refusal's words
+            return f"refused: {exc}"
+
+    samples = ["0", "0.5", "1", "2", "4", "20", "50", "1000", "-1", "nan", "inf", "x", "ltr_max=0.5"]
+    assert [outcome(run, v) for v in samples] == [outcome(replay, v) for v in samples]

@@ -150,7 +150,9 @@ def enlarge_receive_buffer(bus: can.BusABC, nbytes: int = 8 << 20) -> int | None
 def _bus_option(text: str) -> tuple[str, Any]:
     key, sep, value = text.partition("=")
     if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+        hint = "" if sep else " (it takes every KEY=VALUE after it, as python -m can.logger's: give a positional " \
+                              "argument before it, or end the list with --)"
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}{hint}")
     low = value.lower()
     if low in ("true", "yes", "on"):
         return key, True
@@ -185,22 +187,26 @@ def fd_bus_options(args: argparse.Namespace) -> dict:
     return out
 
 
+OMITTED_BUS = "python-can's configuration (CAN_INTERFACE, ~/can.conf)"
+
+
 def add_bus_arguments(parser: argparse.ArgumentParser, *, required: bool = False, default: str | None = None,
-                      fd_help: str | None = None) -> None:
+                      fd_help: str | None = None, omitted: str = OMITTED_BUS) -> None:
     """The bus options, spelled the same in every command.
 
     `--bus INTERFACE[:CHANNEL]`, or python-can's own flags (`-i/--interface`, `-c/--channel`,
     `-b/--bitrate`, `--bus-kwargs KEY=VALUE`, as `python -m can.logger` takes them);
     `--bus-opt` is the same as `--bus-kwargs`. `merge_bus_flags` folds -i/-c into `--bus`.
     CAN FD: `--fd` (python-can's fd=True; `fd_help` says what else it selects in a command) and
-    `--data-bitrate B` (`fd_bus_options`).
+    `--data-bitrate B` (`fd_bus_options`). `omitted`: what the command does without a bus (its
+    help says so).
     """
     parser.add_argument(
         "--bus",
         metavar="SPEC",
         default=default,
         help="INTERFACE[:CHANNEL], e.g. virtual, socketcan:vcan0, pcan:PCAN_USBBUS1, "
-        "slcan:/dev/ttyACM0@115200; omitted: python-can's configuration (CAN_INTERFACE, ~/can.conf)"
+        f"slcan:/dev/ttyACM0@115200; omitted: {omitted}"
         + (" (required, or -i/-c)" if required else ""),
     )
     parser.add_argument("-i", "--interface", metavar="INTERFACE", default=None,
@@ -208,8 +214,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, required: bool = False
     parser.add_argument("-c", "--channel", metavar="CHANNEL", default=None, help="python-can channel")
     parser.add_argument("-b", "--bitrate", type=ranged("bitrate"), metavar="B", default=None,
                         help="bit rate in bit/s passed to the adapter (default: adapter/python-can config)")
-    parser.add_argument("--bus-opt", "--bus-kwargs", dest="bus_opt", type=_bus_option, action="append", default=[],
-                        metavar="KEY=VALUE", help="extra keyword for can.Bus (repeatable), e.g. --bus-kwargs fd=false")
+    # nargs="+" as python -m can.logger's --bus-kwargs (`--bus-kwargs app_name=X serial=1234`), and
+    # repeatable as before: "extend" collects both spellings
+    parser.add_argument("--bus-opt", "--bus-kwargs", dest="bus_opt", type=_bus_option, action="extend", nargs="+",
+                        default=[], metavar="KEY=VALUE",
+                        help="extra keywords for can.Bus, as python -m can.logger's: one or more after the flag, "
+                             "the flag repeatable, e.g. --bus-kwargs receive_own_messages=true fd=false")
     add_fd_arguments(parser, fd_help)
     parser.set_defaults(_bus_required=required, _bus_default=default)
 

@@ -79,13 +79,15 @@ def compared_signals(port) -> dict[str, tuple[str, ...]]:
 
 
 def replay_offline(path: str, controller: str, tolerance: float, max_report: int,
-                   profile: str | None = None, state: str = "truth", run_options: dict | None = None
-                   ) -> tuple[int, int, list[str]]:
+                   profile: str | None = None, state: str = "auto", run_options: dict | None = None
+                   ) -> tuple[int, int, list[str], str]:
     """Replay the log at `path` through a fresh `controller` and compare its commands with the
-    logged ones: (steps replayed, differences, the first `max_report` report lines). Its steps:
-    the profile's own protocol, what is compared, the node fed from the log, the comparison.
-    `run_options`: the run's controller settings as `RunConfig` fields (tick, controller_period,
-    horizon, mpc_dt, controller_options, delay_compensation): a replay must use the logged run's."""
+    logged ones: (steps replayed, differences, the first `max_report` report lines, the state
+    source replayed on). Its steps: the profile's own protocol, the state source (`state` "auto":
+    `logged_state`, the one place it is decided), what is compared, the node fed from the log,
+    the comparison. `run_options`: the run's controller settings as `RunConfig` fields (tick,
+    controller_period, horizon, mpc_dt, controller_options, delay_compensation;
+    `hil.loop.options.controller_settings`): a replay must use the logged run's."""
     from hil.logs.logio import LogReadStats, report_problems
     from hil.protocol.codec import Codec
 
@@ -109,18 +111,34 @@ def replay_offline(path: str, controller: str, tolerance: float, max_report: int
     if partial:
         diffs += 1  # a partial log: never a clean replay
         report.append(f"{path}: the log is truncated or garbled; steps after the damage were not compared")
-    return steps, diffs, report
+    return steps, diffs, report, state
+
+
+ESTIMATE_WINDOW_CYCLES = 100  # CTRL_EST_STATE cycles looked at by `logged_state` (1 s at the DBC's 10 ms)
 
 
 def logged_state(path: str, port) -> str:
-    """What fed the logged controller's state: "estimated" when the log carries the estimator's
-    CTRL_EST_STATE frames, else "truth" (a truth-fed run sends none)."""
+    """What fed the logged controller's state, from the start of the log only: "estimated" at the
+    first CTRL_EST_STATE frame, "truth" once the log's time has passed its first frame's by
+    ESTIMATE_WINDOW_CYCLES of that message's DBC cycle (1 s at 10 ms) without one, or at the end
+    of a shorter log. A controller on estimates sends CTRL_EST_STATE every cycle from its first
+    estimated step (in our runs from 10 ms on); a truth-fed one never sends it. So neither source
+    needs a full pass over the log before the replay's own: a long truth-fed log costs one
+    second of it. (A log cut so that its first second holds no estimate, e.g. a capture started
+    after a bus gap, reads as truth: give --state estimated.)"""
     from hil.logs.logio import LogReadStats, read_log
 
+    window = ESTIMATE_WINDOW_CYCLES * (port.own_protocol.cycle_time("CTRL_EST_STATE") or 0.010)
     est_id = port.own_protocol.frame_id("CTRL_EST_STATE")
+    t0 = None
     for msg in read_log(path, LogReadStats()):
-        if msg.arbitration_id == est_id and not msg.is_error_frame:
+        if msg.is_error_frame:
+            continue
+        if msg.arbitration_id == est_id:
             return "estimated"
+        t0 = msg.timestamp if t0 is None else t0
+        if msg.timestamp - t0 > window:
+            return "truth"
     return "truth"
 
 
@@ -231,19 +249,27 @@ def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict 
 
 
 def cmd_replay(args) -> int:
-    if args.bus:
+    from hil.loop.options import controller_settings
+
+    opts = dict(args.bus_opt or [])
+    if args.bus or "channel" in opts:  # --bus, -i [-c], or -c alone (python-can's configured interface)
         from hil.buses.bus import check_bus_options, fd_bus_options, merge_bus_options
 
-        opts = dict(args.bus_opt or [])
         check_bus_options(args.bus, opts)
         n, partial = replay_onto_bus(args.log, args.bus, args.bitrate, args.rate,
                                      merge_bus_options(opts, fd_bus_options(args), "--fd"))
-        print(f"replayed {n} frames onto {args.bus}" + (" (the log is partial)" if partial else ""))
+        where = args.bus or f"python-can's configured interface, channel {opts['channel']}"
+        print(f"replayed {n} frames onto {where}" + (" (the log is partial)" if partial else ""))
         return 1 if partial else 0
+    for given, what in ((opts, "--bus-kwargs"), (args.bitrate, "-b/--bitrate"), (args.data_bitrate, "--data-bitrate"),
+                        (args.rate != 1.0, "--rate")):
+        if given:
+            raise HilError(f"{what} is for playback onto a bus: give --bus SPEC (or -i/-c); without one the "
+                           "controller is re-run offline")
     profile = "yric-fd" if args.fd else None
-    state = logged_state(args.log, _own_port(profile)) if args.state == "auto" else args.state
-    steps, diffs, report = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
-                                          profile, state=state, run_options=_run_options(args))
+    steps, diffs, report, state = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
+                                                 profile, state=args.state,
+                                          run_options=controller_settings(args, profile))
     for line in report:
         print(line)
     print(f"{steps} steps replayed with a fresh '{args.controller}' controller on {state} states: {diffs} "
@@ -254,45 +280,31 @@ def cmd_replay(args) -> int:
     return 1 if diffs else 0
 
 
-def _run_options(args) -> dict:
-    """The logged run's controller settings given on the command line, as RunConfig fields."""
-    opts = {"mpc_dt": args.mpc_dt / 1e3, "controller_options": tuple(args.controller_option),
-            "delay_compensation": args.delay_compensation == "on"}
-    if args.tick is not None:
-        opts["tick"] = args.tick / 1e3
-    if args.controller_period is not None:
-        opts["controller_period"] = args.controller_period / 1e3
-    if args.horizon is not None:
-        opts["horizon"] = args.horizon / 1e3
-    return opts
-
-
 def add_subparser(sub) -> None:
     from hil.buses.bus import add_bus_arguments
+    from hil.loop.options import add_controller_arguments
 
-    p = sub.add_parser(NAME, help=HELP, description=__doc__.split("\n\n")[0])
+    p = sub.add_parser(NAME, help=HELP, description=__doc__.split("\n\n")[0],
+                       epilog="The controller's flags (--controller, --controller-option, --tick, --controller-period, "
+                              "--mpc-dt, --horizon, --delay-compensation) are `hil run`'s: give the logged run's own, "
+                              "a replay reproduces the log only with them.")
     p.add_argument("log", metavar="LOG")
     p.add_argument("--controller", default="yric", choices=("yric", "yric-roll-yaw", "dyc", "dyc-gated", "off"),
                    help="the controller the log was recorded with (default yric)")
-    # the logged run's controller settings, as `hil run`'s (a replay must use the run's own)
-    p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="as the run's `hil run --controller-option` (repeatable)")
-    p.add_argument("--tick", type=ranged("tick_ms"), default=None, metavar="MS",
-                   help="the run's tick, ms (default: 2, 1 with --fd)")
-    p.add_argument("--controller-period", type=ranged("controller_period_ms"), default=None, metavar="MS",
-                   help="the run's controller period, ms (default: the command period)")
-    p.add_argument("--mpc-dt", type=ranged("mpc_dt_ms"), default=1.0, metavar="MS", help="the run's MPC sample T, ms")
-    p.add_argument("--horizon", type=ranged("horizon_ms"), default=None, metavar="MS",
-                   help="the run's MPC horizon, ms (default: the paper's 50)")
-    p.add_argument("--delay-compensation", default="on", choices=("on", "off"), help="as the run's")
+    # the logged run's controller settings: `hil run`'s flags, the same help and ranges
+    add_controller_arguments(p)
     p.add_argument("--state", default="auto", choices=("auto", "truth", "estimated"),
                    help="what fed the logged controller's state (as `hil run --state`; estimated: the estimator "
                         "runs on the logged sensor frames and its frames are compared too; auto, the default: "
                         "estimated when the log has the estimator's CTRL_EST_STATE frames, else truth)")
-    p.add_argument("--tolerance", type=ranged("tolerance"), default=0.0, help="allowed difference per signal (default 0)")
-    p.add_argument("--max-report", type=ranged("count"), default=50)
+    p.add_argument("--tolerance", type=ranged("tolerance"), default=0.0, metavar="X",
+                   help="allowed difference per compared signal, in its unit (default 0)")
+    p.add_argument("--max-report", type=ranged("count"), default=50, metavar="N",
+                   help="print at most N differences (default 50; all are counted)")
     p.add_argument("--rate", type=ranged("replay_speed"), default=1.0, metavar="FACTOR",
                    help="with --bus: playback rate, 1 = as recorded, 2 = twice as fast (--speed is km/h in the other commands)")
     add_bus_arguments(p, fd_help="a log of the CAN FD protocol (profile yric-fd); with --bus, the bus opened with "
-                                 "python-can's fd=True")
+                                 "python-can's fd=True",
+                      omitted="no playback: the controller is re-run offline on the log (-c CHANNEL alone: played "
+                              "onto python-can's configured interface, on that channel)")
     p.set_defaults(func=cmd_replay)
