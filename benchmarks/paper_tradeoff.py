@@ -2,7 +2,7 @@
 
     python benchmarks/paper_tradeoff.py [--plant NAME] [--scenarios dlc,sine,fishhook] [--case 3]
                                         [--variants NAME,...] [--jobs N] [--json FILE] [--markdown FILE]
-    python benchmarks/paper_tradeoff.py --agreement [--plant NAME] [--variants NAME,...] [--jobs N]
+    python benchmarks/paper_tradeoff.py --agreement [--cells] [--plant NAME] [--variants NAME,...] [--jobs N]
     python benchmarks/paper_tradeoff.py --describe-plants
 
 Each row is one lockstep closed loop over CAN, as `hil run --scenario S --speed V --mu MU
@@ -18,7 +18,8 @@ per cell).
 
 `--agreement` runs, for each YRIC variant, the 12 cells of Tables 5-7 (dlc, sine, fishhook x
 cases 1-4) with no control and its DYC (shared between variants that share them) and prints the
-counts of `hil compare --paper --agreement` (`hil.report.paper.agreement`), one line per variant.
+counts of `hil compare --paper --agreement` (`hil.report.paper.agreement`), one line per variant
+(`--cells`: the cell-by-cell table per variant).
 
 `--plant` picks a what-if car (`PLANTS`; never the default): Table 1 with one or two parameters
 changed, for the controller's model and the plant alike (one `Params`, as everywhere here). Not
@@ -191,26 +192,39 @@ def markdown(rows: list[dict], case: int) -> str:
     return "\n".join(out)
 
 
+def _as_results(rows: list[dict], variant: str) -> list[dict]:
+    """The rows of one YRIC variant, its DYC and no control as `hil compare`'s results (the
+    shape `hil.report.paper.agreement` reads)."""
+    from hil.report.paper import CASES
+
+    case_of = {v: c for c, v in CASES.items()}
+    roles = {"off": "off", VARIANTS[variant][3]: "dyc", variant: "yric"}
+    return [{"scenario": {"name": r["scenario"]}, "case": case_of[(r["speed_kmh"], r["mu"])],
+             "controller": roles[r["variant"]], "error": r["error"],
+             "metrics": {k: r[k] for k in ("max_ltr", "rms_beta_deg", "rms_yaw_rate_degps",
+                                           "yaw_rate_rms_diff_degps", "rms_yaw_rate_error_degps")}}
+            for r in rows if r["variant"] in roles]
+
+
+def agreement_cells(rows: list[dict], variants: list[str]) -> str:
+    """Per YRIC variant, `hil compare --paper --agreement`'s cell-by-cell table (each cell's
+    metrics, ours and the paper's strict order, DYC against none, the LTR reduction)."""
+    from hil.report.paper import CASES, COUNTED, agreement_markdown
+
+    return "\n\n".join(f"`{v}` against `{VARIANTS[v][3]}`:\n\n"
+                        + agreement_markdown(_as_results(rows, v), COUNTED, tuple(CASES)) for v in variants)
+
+
 def agreement_rows(rows: list[dict], variants: list[str]) -> str:
     """One line of `hil compare --paper --agreement`'s counts per YRIC variant."""
     from hil.report.paper import CASES, COUNTED, DIFFERS, agreement
 
-    case_of = {v: c for c, v in CASES.items()}
     out = ["| YRIC variant | its DYC | strict order holds, ours | agrees with the paper's | DYC differs from none "
            "(> 3 %) | YRIC max-LTR reduction >= the paper's | ... with RMS sideslip and yaw-rate error no worse "
            "than DYC's |", "|---|---|---|---|---|---|---|"]
     for v in variants:
         dyc_name = VARIANTS[v][3]
-        res = []
-        for r in rows:
-            role = {"off": "off", dyc_name: "dyc", v: "yric"}.get(r["variant"])
-            if role is None:
-                continue
-            res.append({"scenario": {"name": r["scenario"]}, "case": case_of[(r["speed_kmh"], r["mu"])],
-                        "controller": role, "error": r["error"],
-                        "metrics": {k: r[k] for k in ("max_ltr", "rms_beta_deg", "rms_yaw_rate_degps",
-                                                      "yaw_rate_rms_diff_degps", "rms_yaw_rate_error_degps")}})
-        cells = [c for c in agreement(res, COUNTED, tuple(CASES)) if c["counted"]]
+        cells = [c for c in agreement(_as_results(rows, v), COUNTED, tuple(CASES)) if c["counted"]]
         n = 4 * len(cells)
         ours = sum(m["ours"] for c in cells for m in c["metrics"].values())
         agree = sum(m["ours"] == m["paper"] for c in cells for m in c["metrics"].values())
@@ -231,6 +245,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default=None, help="comma list (default: the trade-off set; with --agreement: "
                                                      + ",".join(AGREEMENT) + ")")
     ap.add_argument("--agreement", action="store_true", help="the 12 cells' agreement counts per YRIC variant")
+    ap.add_argument("--cells", action="store_true", help="with --agreement: each variant's cell-by-cell table "
+                                                         "instead of its line of counts")
     ap.add_argument("--describe-plants", action="store_true",
                     help="print each car's steady cornering figures (no runs) and exit")
     ap.add_argument("--jobs", type=int, default=1)
@@ -267,7 +283,7 @@ def main(argv=None) -> int:
         needed = ["off"] + sorted({VARIANTS[v][3] for v in yrics}) + yrics
         jobs = [(s, v, *CASES[c], a.plant) for s in COUNTED for c in CASES for v in needed]
         rows = run_all(jobs, a.jobs)
-        table = agreement_rows(rows, yrics)
+        table = agreement_cells(rows, yrics) if a.cells else agreement_rows(rows, yrics)
     else:
         needed = ["off"] + [v for v in names if v != "off"]
         for v in list(needed):  # each YRIC row's DYC is run too
