@@ -14,7 +14,7 @@ from hil.bench.runtime import (  # noqa: F401  (the former place)
     confirm_raised_limits,
 )
 from hil.errors import HilError
-from hil.loop.options import shipped_profile_help
+from hil.loop.options import profile_file_help
 from hil.loop.realtime import add_realtime_arguments, policy_from_args
 from hil.validate import ranged
 
@@ -110,7 +110,7 @@ def add_subparser(sub) -> None:
 
     p = sub.add_parser(NAME, help=HELP, description=HELP)
     p.add_argument("--profile", default=None, metavar="PROFILE.toml",
-                   help=f"the inverters' profile (a .toml file or a shipped name: {shipped_profile_help(None)})")
+                   help=f"the inverters' profile ({profile_file_help()})")
     add_bus_arguments(p, fd_help="the CAN FD protocol: profile yric-fd, the adapter opened with python-can's fd=True")
     p.add_argument("--scenario", default="dlc", choices=("dlc", "sine", "fishhook"))
     p.add_argument("--speed", type=ranged("speed_kmh"), default=80.0, metavar="KMH")
@@ -145,7 +145,7 @@ def _add_commission(sub) -> None:
 
     p = sub.add_parser("commission", help=COMMISSION_HELP, description=COMMISSION_HELP)
     p.add_argument("--profile", default=None, metavar="PROFILE.toml",
-                   help=f"the inverters' profile (a .toml file or a shipped name: {shipped_profile_help(None)})")
+                   help=f"the inverters' profile ({profile_file_help()})")
     add_bus_arguments(p, fd_help="the CAN FD protocol: profile yric-fd, the adapter opened with python-can's fd=True")
     p.add_argument("--arm", action="store_true", help="allow the torque steps once the start-up sequence completed "
                                                         "(required on a real bus; a --dry-run needs none)")
@@ -164,8 +164,7 @@ def _add_commission(sub) -> None:
                         "forward; the rows say 'direction not observed' (a wrong sign is then not caught)")
     p.add_argument("--sim-profile", default=None, metavar="PROFILE.toml",
                    help="dry run: the profile the simulated inverters speak (default: the profile itself); give the "
-                        "device's known-good profile to rehearse an edited copy against it (a .toml file or a shipped name: "
-                        f"{shipped_profile_help(None)})")
+                        f"device's known-good profile to rehearse an edited copy against it ({profile_file_help()})")
     _safety_arguments(p, "commission")
     add_realtime_arguments(p, "the commissioning loop")
     p.set_defaults(func=cmd_commission)

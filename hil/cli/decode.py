@@ -294,7 +294,7 @@ def _summary(path: str, n: int, rx, stats, special: dict | None = None) -> None:
 
 
 def add_subparser(subparsers) -> None:
-    from hil.loop.options import shipped_profile_help
+    from hil.loop.options import profile_file_help
 
     p = subparsers.add_parser(NAME, help=HELP, description=HELP + ".")
     p.add_argument("file", metavar="FILE", help="log file (.log .asc .blf .trc .csv .db .mf4, text formats also .gz); "
@@ -304,8 +304,8 @@ def add_subparser(subparsers) -> None:
                    help="DBC file (default: the shipped dbc/yric_hil.dbc); repeat to decode several in one pass")
     p.add_argument("--fd", action="store_true", help="without --dbc: the shipped CAN FD protocol dbc/yric_hil_fd.dbc")
     p.add_argument("--profile", metavar="PROFILE", default=None,
-                   help="also decode an inverter profile's frames (its DBC, node-addressed copies, E2E schemes): a .toml "
-                        f"file or a shipped name: {shipped_profile_help(None)}")
+                   help="also decode an inverter profile's frames (its DBC, node-addressed copies, E2E schemes): "
+                        + profile_file_help())
     p.add_argument("--csv", metavar="OUT", default=None, help="write the selected signals as columns, one row per accepted frame")
     p.add_argument("--time", choices=("absolute", "relative"), default="absolute",
                    help="with --csv: the time column as the log's own timestamps (absolute, default; epoch s for a "

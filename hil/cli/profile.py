@@ -158,26 +158,22 @@ def _export_path(args) -> str:
     return out
 
 
-def _profile_help() -> str:
-    from hil.loop.options import shipped_profile_help
-
-    return f"a profile file, or a shipped name: {shipped_profile_help(None)}"
-
-
 def add_subparser(sub) -> None:
+    from hil.loop.options import profile_file_help
+
     p = sub.add_parser(NAME, help=HELP, description=HELP)
     ps = p.add_subparsers(dest="action", metavar="ACTION")
     ps.required = True
     c = ps.add_parser("check", help="validate a profile against its DBC (every problem with its line)")
-    c.add_argument("profile", metavar="PROFILE.toml", help=_profile_help())
+    c.add_argument("profile", metavar="PROFILE.toml", help=profile_file_help())
     c.add_argument("--strict", action="store_true",
                    help="an item no golden vector covers (or a duplicate vector) is an error, not a warning")
     c.set_defaults(func=cmd_check)
     s = ps.add_parser("show", help="print a profile's mapping, frame IDs, E2E schemes and sequences")
-    s.add_argument("profile", metavar="PROFILE.toml", help=_profile_help())
+    s.add_argument("profile", metavar="PROFILE.toml", help=profile_file_help())
     s.set_defaults(func=cmd_show)
     e = ps.add_parser("export-dbc", help="write the profile's DBC with node-addressed messages expanded")
-    e.add_argument("profile", metavar="PROFILE.toml", help=_profile_help())
+    e.add_argument("profile", metavar="PROFILE.toml", help=profile_file_help())
     e.add_argument("output_pos", nargs="?", metavar="OUT.dbc", help="the DBC to write (or -o OUT.dbc)")
     e.add_argument("-o", "--output", default=None, metavar="OUT.dbc", help="the DBC to write")
     e.set_defaults(func=cmd_export)

@@ -6,6 +6,7 @@ process's `hil node` (`config_from_args` turns the parsed options into the valid
 from __future__ import annotations
 
 import argparse
+import functools
 from pathlib import Path
 
 from hil.errors import HilError
@@ -95,8 +96,7 @@ def add_run_arguments(p) -> None:
     p.add_argument("--stability-params", default=None, metavar="JSON",
                    help="k1/c1/phi_cr/phi_dot_cr from `hil phase-plane --write-params` instead of the paper's")
     p.add_argument("--profile", default=None, metavar="PROFILE",
-                   help="inverter profile the simulated inverters speak (a .toml file or a shipped name: "
-                        f"{shipped_profile_help()})")
+                   help=f"inverter profile the simulated inverters speak ({profile_file_help('yric')})")
     p.add_argument("--state", default="estimated", choices=("truth", "estimated"),
                    help="what feeds the controller's state: estimated (the state estimator on the sensor frames "
                         "only, as on a vehicle; default; docs/estimation.md) or truth (the simulation's SIM_TRUTH "
@@ -143,13 +143,24 @@ def default_tick(profile) -> float:
 PROFILE_NOTES = {"yric": "our protocol", "yric-fd": "CAN FD at 1 ms"}
 
 
+@functools.cache
+def _shipped_profile_names() -> tuple[str, ...]:
+    """dbc/profiles/'s names, read once per process (every command's parser asks)."""
+    import dbc
+
+    return tuple(sorted(q.stem for q in (Path(dbc.__file__).resolve().parent / "profiles").glob("*.toml")))
+
+
+def profile_file_help(default: str | None = None) -> str:
+    """What a profile option takes, for its help: "a .toml file or a shipped name: ..."."""
+    return f"a .toml file or a shipped name: {shipped_profile_help(default)}"
+
+
 def shipped_profile_help(default: str | None = "yric") -> str:
     """The shipped profiles' names for a --profile's help, as dbc/profiles/ has them (read there,
     without loading them: a help text is no reason to parse six TOML files); `default`: the one
     the option takes when omitted (None: the option has no default)."""
-    import dbc
-
-    names = sorted(q.stem for q in (Path(dbc.__file__).resolve().parent / "profiles").glob("*.toml"))
+    names = _shipped_profile_names()
     first = [n for n in PROFILE_NOTES if n in names]
 
     def note(n: str) -> str:
