@@ -4,6 +4,7 @@
                                         [--variants NAME,...] [--jobs N] [--json FILE] [--markdown FILE]
     python benchmarks/paper_tradeoff.py --agreement [--cells] [--plant NAME] [--variants NAME,...] [--jobs N]
     python benchmarks/paper_tradeoff.py --describe-plants
+    python benchmarks/paper_tradeoff.py --paper-own
 
 Each row is one lockstep closed loop over CAN, as `hil run --scenario S --speed V --mu MU
 --controller C [--controller-option K=V] [--horizon MS]` (default case 3: 80 km/h, mu 0.6). Per
@@ -74,12 +75,22 @@ VARIANTS = {
     **{f"dyc-yaw-x{s:g}": ("dyc", _yaw_weights(s), None, None) for s in YAW_SCALES},
     **{f"yric-yaw-x{s:g}": ("yric", _yaw_weights(s), None, f"dyc-yaw-x{s:g}") for s in YAW_SCALES},
     **{f"yric-yaw-x{s:g}-wltr-x{k:g}": ("yric", _yaw_weights(s) + (f"ltr_weight_scale={k:g}",), None,
-                                          f"dyc-yaw-x{s:g}") for s in YAW_SCALES for k in (1.5, 2, 3, 4)},
+                                          f"dyc-yaw-x{s:g}") for s in YAW_SCALES for k in (1.5, 2, 3, 4, 6, 8)},
 }
 TRADEOFF = ("off", "dyc", "yric", "yric-wltr-x0.25", "yric-wltr-x0.5", "yric-wltr-x2", "yric-wltr-x4",
             "yric-wltr-x8", "yric-wltr-x16", "yric-h100", "yric-h200", "yric-loads", "yric-loads-x4",
             "yric-ltr-step", "dyc-wfx-sample", "yric-wfx-sample", "roll-yaw-x0.25", "roll-yaw-x1", "roll-yaw-x2",
             "roll-yaw-x4", "yaw-always-x0.25", "yaw-always-x1", "yaw-always-x4", "yaw-always-x16")
+
+def _kr_for_stability_factor(f: float) -> float:
+    """The rear axle cornering stiffness (N/rad, negative as Table 1's) that makes eq. 16's
+    K = m/l^2 (a/kr - b/kf) equal f times Table 1's, with m, a, b and kf kept."""
+    from controller.params import VehicleParams
+
+    v = VehicleParams()
+    a_over_kr = f * (v.a / v.kr - v.b / v.kf) + v.b / v.kf
+    return v.a / a_over_kr
+
 
 # What-if cars (not the default plant): name -> (vehicle field overrides, what it is).
 # Table 1: hs 0.54 m above a roll axis 0.213 m high (h 0.71 m, unsprung masses at rw), Ix 536.6
@@ -93,6 +104,14 @@ PLANTS = {
     # half the roll stiffness, damping ratio kept (C_phi x sqrt(0.5))
     "soft-roll-0.5": ({"k_phi": 65890.1 * 0.5, "c_phi": 5729.6 * 0.5 ** 0.5},
                       "what-if: K_phi x0.5 (32945 N m/rad), C_phi x0.707 (4051 N m s/rad)"),
+    # less understeer (a car that turns more per steering angle near the limit, as the paper's
+    # CarSim car does in the lane change): the rear axle's cornering stiffness kr set so that eq.
+    # 16's stability factor K is f times Table 1's (1.56e-3 s^2/m^2), front axle and all else kept.
+    # The controller's model follows (one Params): omega_d rises with the car's own steady gain.
+    "understeer-0.5": ({"kr": _kr_for_stability_factor(0.5)},
+                       f"what-if: K x0.5 (kr {-108530.0:.0f} -> {_kr_for_stability_factor(0.5):.0f} N/rad)"),
+    "neutral-steer": ({"kr": _kr_for_stability_factor(0.0)},
+                      f"what-if: K = 0 (kr {-108530.0:.0f} -> {_kr_for_stability_factor(0.0):.0f} N/rad)"),
 }
 AGREEMENT = ("yric", "yric-ltr-step", "yric-wfx-sample", "yric-wltr-x2", "yric-wltr-x4", "yaw-always-x4")
 
@@ -108,14 +127,14 @@ def plant_markdown() -> str:
     """Each car's steady cornering at 0.6 g (eq. 9 linearised): roll angle, the share of the load
     transfer through the springs and dampers (K_phi phi against the roll axis and unsprung masses,
     `controller.model.direct_load_transfer_arm`), the LTR from the loads, the roll mode's
-    undamped natural frequency."""
+    undamped natural frequency; eq. 16's stability factor K."""
     import math
 
     from controller.model import direct_load_transfer_arm, roll_axis_height
     from controller.params import G
 
     out = ["| plant | what it is | roll axis m | roll at 0.6 g deg | springs' share of the load transfer | "
-           "LTR at 0.6 g | roll frequency Hz |", "|---|---|---|---|---|---|---|"]
+           "LTR at 0.6 g | roll frequency Hz | K s^2/m^2 |", "|---|---|---|---|---|---|---|---|"]
     for name, (_, what) in PLANTS.items():
         v = params_of(name).vehicle
         ay = 0.6 * G
@@ -124,7 +143,7 @@ def plant_markdown() -> str:
         ltr = 2.0 * (springs + direct) / (v.m * G * v.bs)
         freq = math.sqrt((v.k_phi - v.ms * G * v.hs) / v.ix) / (2.0 * math.pi)
         out.append(f"| `{name}` | {what} | {roll_axis_height(v):.3f} | {math.degrees(phi):.2f} | "
-                   f"{springs / (springs + direct):.3f} | {ltr:.3f} | {freq:.2f} |")
+                   f"{springs / (springs + direct):.3f} | {ltr:.3f} | {freq:.2f} | {v.stability_factor:.2e} |")
     return "\n".join(out)
 
 
@@ -249,6 +268,9 @@ def main(argv=None) -> int:
                                                          "instead of its line of counts")
     ap.add_argument("--describe-plants", action="store_true",
                     help="print each car's steady cornering figures (no runs) and exit")
+    ap.add_argument("--paper-own", action="store_true",
+                    help="the paper's own tables: where its YRIC's sideslip and yaw-rate error are no worse "
+                         "than its DYC's (no runs)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", default=None, metavar="FILE")
     ap.add_argument("--markdown", default=None, metavar="FILE", help="'-': the table alone on standard output")
@@ -257,6 +279,11 @@ def main(argv=None) -> int:
 
     if a.describe_plants:
         print(plant_markdown())
+        return 0
+    if a.paper_own:
+        from hil.report.paper import paper_own_joint_markdown
+
+        print(paper_own_joint_markdown())
         return 0
 
     def fail(msg):

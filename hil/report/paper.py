@@ -123,6 +123,39 @@ def agreement(results: list[dict], maneuvers, cases) -> list[dict]:
     return out
 
 
+def paper_own_joint(maneuvers=COUNTED, cases=tuple(CASES)) -> list[dict]:
+    """Per cell of the paper's own Tables 5-7: whether its YRIC's RMS sideslip and its yaw-rate
+    error are no worse than its DYC's (the joint condition `agreement` asks of ours beside the
+    LTR cut). The paper prints only the signed "RMS error of yaw rate", RMS(yaw rate) -
+    RMS(omega_d), so its size |.| stands for the error here; the LTR cut is the paper's own, so
+    only the other two conditions can fail."""
+    out = []
+    for m in maneuvers:
+        for c in cases:
+            beta, rdiff = PAPER[m]["rms_beta_deg"][c], PAPER[m]["yaw_rate_rms_diff_degps"][c]
+            out.append({"maneuver": m, "case": c, "beta": beta, "r_diff": rdiff,
+                        "yric_beta_le_dyc": beta[2] <= beta[1], "yric_rerr_le_dyc": abs(rdiff[2]) <= abs(rdiff[1])})
+    return out
+
+
+def paper_own_joint_markdown() -> str:
+    """`paper_own_joint` as a Markdown table and a count."""
+    cells = paper_own_joint()
+    yn = {True: "y", False: "n"}
+    lines = ["| cell | RMS beta deg, DYC / YRIC | RMS(r) - RMS(omega_d) deg/s, DYC / YRIC | YRIC beta <= DYC | "
+             "YRIC abs r err <= DYC | both |", "|---|---|---|---|---|---|"]
+    for c in cells:
+        both = c["yric_beta_le_dyc"] and c["yric_rerr_le_dyc"]
+        lines.append(f"| {c['maneuver']} {c['case']} | {c['beta'][1]:g} / {c['beta'][2]:g} | "
+                     f"{c['r_diff'][1]:+g} / {c['r_diff'][2]:+g} | {yn[c['yric_beta_le_dyc']]} | "
+                     f"{yn[c['yric_rerr_le_dyc']]} | {yn[both]} |")
+    n_both = sum(c["yric_beta_le_dyc"] and c["yric_rerr_le_dyc"] for c in cells)
+    lines += ["", f"The paper's own YRIC has RMS sideslip and yaw-rate error no worse than its DYC's in {n_both} "
+              f"of {len(cells)} cells (sideslip alone: {sum(c['yric_beta_le_dyc'] for c in cells)}; yaw-rate error "
+              f"alone: {sum(c['yric_rerr_le_dyc'] for c in cells)})."]
+    return "\n".join(lines)
+
+
 def agreement_markdown(results: list[dict], maneuvers, cases) -> str:
     """The counts of `agreement` as a Markdown table and a totals paragraph."""
     cells = agreement(results, maneuvers, cases)
