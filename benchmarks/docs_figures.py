@@ -24,7 +24,8 @@ Directly after the figure, inside the markers, `--update` writes one provenance 
     <sub>Output of `COMMAND` on commit abc1234[+changes].</sub>
 
 (the commit checked out when it ran; "+changes" when tracked files other than docs/ differed
-from it). `--check` ignores that line: it compares the figure alone.
+from it before or after the commands ran, or HEAD moved meanwhile). `--check` ignores that
+line: it compares the figure alone.
 
 --update   re-runs the selected figures' commands and rewrites their blocks in place.
 --check    re-runs them and diffs against the files: prints a unified diff per figure that
@@ -194,6 +195,7 @@ def main(argv=None) -> int:
         print("docs_figures: no figure selected", file=sys.stderr)
         return 2
     commands = list(dict.fromkeys(f.command for f in chosen))
+    rev_before = commit() if a.update else None
     outputs: dict[str, list[str]] = {}
     try:
         with ThreadPoolExecutor(max(1, a.jobs)) as ex:
@@ -203,7 +205,11 @@ def main(argv=None) -> int:
         print(f"docs_figures: {exc}", file=sys.stderr)
         return 2
     if a.update:
+        # the tree read before and after the commands: an edit or a checkout made while they ran
+        # (they can take an hour) must not be stamped as the clean commit
         rev = commit()
+        if rev != rev_before:
+            rev = rev_before.removesuffix("+changes") + "+changes"
         by_file: dict[Path, tuple[dict, dict]] = {}
         keys = dict(zip(map(id, figures), _keys_by_file(figures)))
         for f in chosen:

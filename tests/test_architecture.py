@@ -186,11 +186,9 @@ def test_the_architecture_diagram_is_the_source_graph():
     # docs/architecture.md's diagram is benchmarks/import_graph.py's output on this tree (loaded
     # by path): an import that adds or removes an arrow between parts fails here until the doc
     # is regenerated.
-    import importlib.util
+    from tests.benchmark_module import load_benchmark
 
-    spec = importlib.util.spec_from_file_location("import_graph", ROOT / "benchmarks" / "import_graph.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_benchmark("import_graph")
     have = mod.in_doc((ROOT / "docs" / "architecture.md").read_text())
     assert have is not None, "docs/architecture.md has no generated import diagram"
     assert have == mod.block(), "run `python benchmarks/import_graph.py` and paste it into docs/architecture.md"

@@ -8,24 +8,17 @@ docs/ says: a plant or controller change that moves one of them fails here until
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
 import pytest
 
+from tests.benchmark_module import load_benchmark
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("docs_figures", ROOT / "benchmarks" / "docs_figures.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["docs_figures"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-df = _module()
+df = load_benchmark("docs_figures")
 
 
 def _doc(tmp_path, value: str, cheap: bool = True) -> Path:
@@ -55,6 +48,20 @@ def test_update_rewrites_only_the_block_and_then_the_check_passes(tmp_path):
     assert df.main(["--check", str(p)]) == 0  # the provenance line is not part of the figure
     assert df.main(["--update", str(p)]) == 0
     assert p.read_text().count("<sub>Output of") == 1  # not stacked
+
+
+@pytest.mark.parametrize("before, after, stamp", [
+    ("abc1234", "abc1234", "abc1234"),  # a clean tree throughout
+    ("abc1234", "abc1234+changes", "abc1234+changes"),  # code edited while the commands ran
+    ("abc1234", "def5678", "abc1234+changes"),  # HEAD moved (a commit or checkout) meanwhile
+    ("abc1234+changes", "abc1234", "abc1234+changes"),  # dirty at the start, committed back
+])
+def test_the_stamp_reads_the_tree_before_and_after_the_commands(tmp_path, monkeypatch, before, after, stamp):
+    reads = iter((before, after))
+    monkeypatch.setattr(df, "commit", lambda: next(reads))
+    p = _doc(tmp_path, "5")
+    assert df.main(["--update", str(p)]) == 0
+    assert f" on commit {stamp}.</sub>" in p.read_text()
 
 
 def test_cheap_selects_only_marked_figures(tmp_path):

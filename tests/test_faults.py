@@ -139,14 +139,9 @@ def _ctrl(res) -> dict:
 
 def _residual():
     """benchmarks/e2e_residual.py, loaded by path (the exhaustive residual-rate computation)."""
-    import importlib.util
-    from pathlib import Path
+    from tests.benchmark_module import load_benchmark
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "e2e_residual.py"
-    spec = importlib.util.spec_from_file_location("e2e_residual", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("e2e_residual")
 
 
 @pytest.mark.parametrize("profile", [None, "hx400"])

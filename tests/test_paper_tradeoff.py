@@ -8,27 +8,15 @@ one-line refusal.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from dataclasses import fields
-from pathlib import Path
 
 import pytest
 
 from controller.params import DEFAULT
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("paper_tradeoff", ROOT / "benchmarks" / "paper_tradeoff.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["paper_tradeoff"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+from tests.benchmark_module import load_benchmark
 
 
-pt = _module()
+pt = load_benchmark("paper_tradeoff")
 TABLE1_K = DEFAULT.vehicle.stability_factor
 
 
