@@ -82,6 +82,7 @@ TRADEOFF = ("off", "dyc", "yric", "yric-wltr-x0.25", "yric-wltr-x0.5", "yric-wlt
             "yric-ltr-step", "dyc-wfx-sample", "yric-wfx-sample", "roll-yaw-x0.25", "roll-yaw-x1", "roll-yaw-x2",
             "roll-yaw-x4", "yaw-always-x0.25", "yaw-always-x1", "yaw-always-x4", "yaw-always-x16")
 
+
 def _kr_for_stability_factor(f: float) -> float:
     """The rear axle cornering stiffness (N/rad, negative as Table 1's) that makes eq. 16's
     K = m/l^2 (a/kr - b/kf) equal f times Table 1's, with m, a, b and kf kept."""
@@ -90,6 +91,14 @@ def _kr_for_stability_factor(f: float) -> float:
     v = VehicleParams()
     a_over_kr = f * (v.a / v.kr - v.b / v.kf) + v.b / v.kf
     return v.a / a_over_kr
+
+
+def _understeer_plant(f: float, what: str) -> tuple[dict, str]:
+    """A PLANTS entry: Table 1's car with kr set for K = f times Table 1's, labelled with both kr."""
+    from controller.params import VehicleParams
+
+    kr = _kr_for_stability_factor(f)
+    return {"kr": kr}, f"what-if: {what} (kr {VehicleParams().kr:.0f} -> {kr:.0f} N/rad)"
 
 
 # What-if cars (not the default plant): name -> (vehicle field overrides, what it is).
@@ -108,10 +117,8 @@ PLANTS = {
     # CarSim car does in the lane change): the rear axle's cornering stiffness kr set so that eq.
     # 16's stability factor K is f times Table 1's (1.56e-3 s^2/m^2), front axle and all else kept.
     # The controller's model follows (one Params): omega_d rises with the car's own steady gain.
-    "understeer-0.5": ({"kr": _kr_for_stability_factor(0.5)},
-                       f"what-if: K x0.5 (kr {-108530.0:.0f} -> {_kr_for_stability_factor(0.5):.0f} N/rad)"),
-    "neutral-steer": ({"kr": _kr_for_stability_factor(0.0)},
-                      f"what-if: K = 0 (kr {-108530.0:.0f} -> {_kr_for_stability_factor(0.0):.0f} N/rad)"),
+    "understeer-0.5": _understeer_plant(0.5, "K x0.5"),
+    "neutral-steer": _understeer_plant(0.0, "K = 0"),
 }
 AGREEMENT = ("yric", "yric-ltr-step", "yric-wfx-sample", "yric-wltr-x2", "yric-wltr-x4", "yaw-always-x4")
 

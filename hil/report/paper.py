@@ -133,24 +133,27 @@ def paper_own_joint(maneuvers=COUNTED, cases=tuple(CASES)) -> list[dict]:
     for m in maneuvers:
         for c in cases:
             beta, rdiff = PAPER[m]["rms_beta_deg"][c], PAPER[m]["yaw_rate_rms_diff_degps"][c]
-            out.append({"maneuver": m, "case": c, "beta": beta, "r_diff": rdiff,
-                        "yric_beta_le_dyc": beta[2] <= beta[1], "yric_rerr_le_dyc": abs(rdiff[2]) <= abs(rdiff[1])})
+            beta_ok, rerr_ok = beta[2] <= beta[1], abs(rdiff[2]) <= abs(rdiff[1])
+            out.append({"maneuver": m, "case": c, "beta": beta, "r_diff": rdiff, "yric_beta_le_dyc": beta_ok,
+                        "yric_rerr_le_dyc": rerr_ok, "both": beta_ok and rerr_ok})
     return out
+
+
+def _yn(b: bool) -> str:
+    return "y" if b else "n"
 
 
 def paper_own_joint_markdown() -> str:
     """`paper_own_joint` as a Markdown table and a count."""
     cells = paper_own_joint()
-    yn = {True: "y", False: "n"}
     lines = ["| cell | RMS beta deg, DYC / YRIC | RMS(r) - RMS(omega_d) deg/s, DYC / YRIC | YRIC beta <= DYC | "
              "YRIC abs r err <= DYC | both |", "|---|---|---|---|---|---|"]
     for c in cells:
-        both = c["yric_beta_le_dyc"] and c["yric_rerr_le_dyc"]
         lines.append(f"| {c['maneuver']} {c['case']} | {c['beta'][1]:g} / {c['beta'][2]:g} | "
-                     f"{c['r_diff'][1]:+g} / {c['r_diff'][2]:+g} | {yn[c['yric_beta_le_dyc']]} | "
-                     f"{yn[c['yric_rerr_le_dyc']]} | {yn[both]} |")
-    n_both = sum(c["yric_beta_le_dyc"] and c["yric_rerr_le_dyc"] for c in cells)
-    lines += ["", f"The paper's own YRIC has RMS sideslip and yaw-rate error no worse than its DYC's in {n_both} "
+                     f"{c['r_diff'][1]:+g} / {c['r_diff'][2]:+g} | {_yn(c['yric_beta_le_dyc'])} | "
+                     f"{_yn(c['yric_rerr_le_dyc'])} | {_yn(c['both'])} |")
+    lines += ["", f"The paper's own YRIC has RMS sideslip and yaw-rate error no worse than its DYC's in "
+              f"{sum(c['both'] for c in cells)} "
               f"of {len(cells)} cells (sideslip alone: {sum(c['yric_beta_le_dyc'] for c in cells)}; yaw-rate error "
               f"alone: {sum(c['yric_rerr_le_dyc'] for c in cells)})."]
     return "\n".join(lines)
@@ -162,9 +165,6 @@ def agreement_markdown(results: list[dict], maneuvers, cases) -> str:
     short = {"rms_beta_deg": "beta", "rms_yaw_rate_degps": "r", "yaw_rate_rms_diff_degps": "r err",
              "max_ltr": "LTR"}
 
-    def yn(b):
-        return "y" if b else "n"
-
     lines = ["| cell | strict none > DYC > YRIC, ours/paper: " + ", ".join(short[k] for k, _ in ROWS)
              + " | agree | DYC vs none, max diff % | YRIC max-LTR reduction %, ours / paper | "
              "YRIC RMS beta <= DYC | YRIC RMS r err <= DYC |", "|---|---|---|---|---|---|---|"]
@@ -173,10 +173,10 @@ def agreement_markdown(results: list[dict], maneuvers, cases) -> str:
         mm = cell["metrics"]
         a = sum(v["ours"] == v["paper"] for v in mm.values())
         name = f"{cell['maneuver']} {cell['case']}" + ("" if cell["counted"] else " (not counted)")
-        lines.append(f"| {name} | " + " ".join(f"{yn(v['ours'])}/{yn(v['paper'])}" for v in mm.values())
+        lines.append(f"| {name} | " + " ".join(f"{_yn(v['ours'])}/{_yn(v['paper'])}" for v in mm.values())
                      + f" | {a}/4 | {100 * cell['dyc_vs_none_max_rel']:.1f} | {100 * cell['ltr_reduction']:.1f} / "
-                     f"{100 * cell['ltr_reduction_paper']:.1f} | {yn(cell['yric_beta_le_dyc'])} | "
-                     f"{yn(cell['yric_rerr_le_dyc'])} |")
+                     f"{100 * cell['ltr_reduction_paper']:.1f} | {_yn(cell['yric_beta_le_dyc'])} | "
+                     f"{_yn(cell['yric_rerr_le_dyc'])} |")
         if not cell["counted"]:
             continue
         counted += 1
