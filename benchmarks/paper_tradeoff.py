@@ -75,7 +75,13 @@ VARIANTS = {
     **{f"dyc-yaw-x{s:g}": ("dyc", _yaw_weights(s), None, None) for s in YAW_SCALES},
     **{f"yric-yaw-x{s:g}": ("yric", _yaw_weights(s), None, f"dyc-yaw-x{s:g}") for s in YAW_SCALES},
     **{f"yric-yaw-x{s:g}-wltr-x{k:g}": ("yric", _yaw_weights(s) + (f"ltr_weight_scale={k:g}",), None,
-                                          f"dyc-yaw-x{s:g}") for s in YAW_SCALES for k in (1.5, 2, 3, 4, 6, 8)},
+                                          f"dyc-yaw-x{s:g}") for s in YAW_SCALES for k in (1.5, 2, 3, 4, 5, 6, 7, 8)},
+    # beyond Table 4, at yaw scale S: Roll mode keeping the yaw weights ("roll-yaw"), or the yaw
+    # weights in every mode ("yaw-always": the paper's DYC plus the roll term), W_LTR times k
+    **{f"{fam}-yaw-x{s:g}-wltr-x{k:g}": ("yric", (f"{opt}=true",) + _yaw_weights(s) + (f"ltr_weight_scale={k:g}",),
+                                         None, f"dyc-yaw-x{s:g}")
+       for fam, opt in (("roll-yaw", "roll_mode_yaw_weights"), ("yaw-always", "yaw_weights_every_mode"))
+       for s in YAW_SCALES for k in (4, 5, 6, 7, 8)},
 }
 TRADEOFF = ("off", "dyc", "yric", "yric-wltr-x0.25", "yric-wltr-x0.5", "yric-wltr-x2", "yric-wltr-x4",
             "yric-wltr-x8", "yric-wltr-x16", "yric-h100", "yric-h200", "yric-loads", "yric-loads-x4",

@@ -71,3 +71,26 @@ def test_the_paper_own_joint_condition_read_from_its_tables():
     assert not cells[("fishhook", 1)]["yric_rerr_le_dyc"]  # |-2.33| > |+1.23|
     assert sum(c["yric_beta_le_dyc"] and c["yric_rerr_le_dyc"] for c in cells.values()) == 6
     assert "in 6 of 12 cells" in paper_own_joint_markdown()
+
+
+@pytest.mark.parametrize("variant, roll_yaw, every_mode", [
+    ("roll-yaw-yaw-x0.01-wltr-x6", True, False),
+    ("yaw-always-yaw-x0.03-wltr-x5", False, True),
+    ("yric-yaw-x0.01-wltr-x5", False, False),
+])
+def test_a_yaw_scaled_variant_builds_the_controller_its_name_says(variant, roll_yaw, every_mode):
+    """S scales Table 4's yaw weights (0.2, 20) for YRIC and the DYC it is judged against alike;
+    the W_LTR factor and the beyond-Table-4 switch are the only other settings."""
+    from hil.loop.runner import RunConfig, controller_config
+
+    kind, options, horizon, dyc = pt.VARIANTS[variant]
+    scale = float(variant.split("-yaw-x")[1].split("-")[0])
+    factor = float(variant.rsplit("-x", 1)[1])
+    cfg = controller_config(RunConfig(controller=kind, controller_options=options))
+    assert kind == "yric" and horizon is None
+    assert (cfg.w_beta, cfg.w_yaw_rate) == pytest.approx((0.2 * scale, 20.0 * scale))
+    assert cfg.ltr_weight_scale == factor
+    assert (cfg.roll_mode_yaw_weights, cfg.yaw_weights_every_mode) == (roll_yaw, every_mode)
+    dkind, doptions, _, _ = pt.VARIANTS[dyc]
+    dcfg = controller_config(RunConfig(controller=dkind, controller_options=doptions))
+    assert dkind == "dyc" and (dcfg.w_beta, dcfg.w_yaw_rate) == (cfg.w_beta, cfg.w_yaw_rate)
