@@ -429,6 +429,45 @@ def test_cli_scheduler_unreachable_is_one_line(tmp_path, capsys):
 
 
 # ---- hil compare as a preset ------------------------------------------------------------------------
+def test_compare_param_is_a_what_if_car_for_plant_and_controller_alike(cluster2):
+    """`hil compare --param vehicle.kr=V`: every point's run is the direct run on that car (one
+    `Params`, the plant's and the controller model's), and the car differs from Table 1's."""
+    from dataclasses import replace
+
+    from controller.params import DEFAULT
+    from hil.cli.compare import compare_spec, parse_params, run_compare
+    from hil.loop.runner import RunConfig, run
+    from hil.sweep.point import run_config
+
+    params = parse_params(["vehicle.kr=-79868.6"])
+    assert params == {"vehicle.kr": -79868.6}
+    spec = compare_spec(("fishhook",), (4,), 1.2, params=params)  # steering from 1 s
+    assert {run_config(p["inputs"]).params.vehicle.kr for p in spec.points()} == {-79868.6}
+    got = run_compare(("fishhook",), (4,), 1.2, client=cluster2, progress=False, params=params)
+    car = replace(DEFAULT, vehicle=replace(DEFAULT.vehicle, kr=-79868.6))
+    for r in got:
+        d = run(RunConfig(scenario="fishhook", speed_kmh=80.0, mu=0.85, controller=r["controller"], duration=1.2,
+                          state="truth", params=car)).to_json()
+        table1 = run(RunConfig(scenario="fishhook", speed_kmh=80.0, mu=0.85, controller=r["controller"],
+                               duration=1.2, state="truth")).to_json()
+        assert r["metrics"] == d["metrics"]
+        assert r["metrics"] != table1["metrics"]
+
+
+@pytest.mark.parametrize("arg, says", [
+    ("vehicle.kr", "GROUP.FIELD=VALUE is needed"),
+    ("vehicle.no_such=1", "vehicle parameters have no field 'no_such'"),
+    ("vehicle.kr=soft", "a number is needed"),
+    ("vehicle.kr=nan", "not a finite number"),
+    ("mu=0.6", "a parameter such as vehicle.kr is needed"),
+    ("vehicle.kr=5", "outside its physical range"),
+])
+def test_compare_bad_param_is_one_line(arg, says, capsys):
+    assert main(["compare", "--param", arg, "--scenario", "dlc", "--cases", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+
+
 def test_compare_preset_tables_equal_direct_runs(cluster2):
     from hil.cli.compare import CONTROLLERS, compare_spec, run_compare, tables
     from hil.report.paper import CASES

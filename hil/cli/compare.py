@@ -100,13 +100,36 @@ def _table_rows(results, maneuvers, cases, rows_of, section, what, with_paper=Fa
     return "\n".join(text), "\n".join(md)
 
 
+def parse_params(items) -> dict[str, float]:
+    """`--param GROUP.FIELD=VALUE` settings (a plant and controller-model parameter, as a sweep
+    axis names it: vehicle.kr, tyre.c_y, ...) as {name: value}; one line for a bad one."""
+    from hil.sweep.spec import canonical, check_name
+
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise HilError(f"--param {item!r}: GROUP.FIELD=VALUE is needed (e.g. vehicle.kr=-79868.6)")
+        check_name(name, "--param")
+        if "." not in name:
+            raise HilError(f"--param {name!r}: a parameter such as vehicle.kr is needed (run settings have their own flags)")
+        try:
+            number = float(value)
+        except ValueError:
+            raise HilError(f"--param {name}={value!r}: a number is needed") from None
+        out[name] = canonical(name, number)
+    return out
+
+
 def compare_spec(maneuvers, cases, duration=None, dyc_reading="paper", controller_options=(), horizon_ms=None,
-                 timeout_s=3600.0, yrics=("yric",), state: str = "truth"):
+                 timeout_s=3600.0, yrics=("yric",), state: str = "truth", params=None):
     """The sweep spec of the comparison: maneuver x case x controller (x state: truth and
     estimated, with `state="estimated"`), in the tables' order.
     `dyc_reading`: the DYC baseline's reading ("paper" or "gated", ControllerConfig.dyc_reading);
     `controller_options`: KEY=VALUE settings of both MPC controllers (DYC and YRIC); `yrics`: the
-    YRIC controllers to run (named presets, `controller.controller.PRESETS`)."""
+    YRIC controllers to run (named presets, `controller.controller.PRESETS`); `params`:
+    {"vehicle.kr": value, ...} over Table 1's, for the plant and the controller's model alike."""
     from hil.report.paper import CASES
     from hil.sweep import Spec
 
@@ -117,6 +140,7 @@ def compare_spec(maneuvers, cases, duration=None, dyc_reading="paper", controlle
         base["controller_options"] = tuple(controller_options)
     if horizon_ms is not None:
         base["horizon_ms"] = float(horizon_ms)
+    base.update(params or {})
     readings = tuple(DYC_OF_READING) if dyc_reading == "both" else (dyc_reading,)
     controllers = []
     for c in CONTROLLERS:
@@ -133,11 +157,12 @@ def compare_spec(maneuvers, cases, duration=None, dyc_reading="paper", controlle
 
 def run_compare(maneuvers, cases, duration=None, workers=None, scheduler=None, output=None,
                 client=None, progress=True, dyc_reading="paper", controller_options=(), horizon_ms=None,
-                timeout_s=3600.0, yrics=("yric",), state: str = "truth") -> list[dict]:
+                timeout_s=3600.0, yrics=("yric",), state: str = "truth", params=None) -> list[dict]:
     """Every cell's `RunResult.to_json()` with its "case", in the tables' order."""
     from hil.sweep import run_sweep
 
-    spec = compare_spec(maneuvers, cases, duration, dyc_reading, controller_options, horizon_ms, timeout_s, yrics, state)
+    spec = compare_spec(maneuvers, cases, duration, dyc_reading, controller_options, horizon_ms, timeout_s, yrics, state,
+                        params)
     summary = run_sweep(spec, output, scheduler=scheduler, workers=workers,
                         force=True, detail=True, client=client, progress=progress, quiet=True)
     return [dict(r["_json"], case=r["case"]) for r in summary.results]
@@ -155,10 +180,11 @@ def cmd_compare(args) -> int:
     from controller.controller import PRESETS
 
     yrics = _parse_list(args.yric, tuple(k for k, v in PRESETS.items() if v["kind"] == "yric"), "yric")
+    params = parse_params(args.param)
     results = run_compare(maneuvers, cases, args.duration, workers=args.workers, scheduler=args.scheduler,
                           output=args.output, progress=args.markdown != "-", dyc_reading=args.dyc_reading,
                           controller_options=tuple(args.controller_option), horizon_ms=args.horizon,
-                          timeout_s=args.timeout, yrics=yrics, state=args.state)
+                          timeout_s=args.timeout, yrics=yrics, state=args.state, params=params)
     errors = [r for r in results if r.get("error")]
     readings = tuple(DYC_OF_READING) if args.dyc_reading == "both" else (args.dyc_reading,)
     text_parts, md_parts = [], []
@@ -180,6 +206,10 @@ def cmd_compare(args) -> int:
         text_parts.append(t)
         md_parts.append(m)
     text, md = "\n".join(text_parts), "\n".join(md_parts)
+    if params:  # not Table 1's car: say so above the tables
+        car = "not Table 1's car: " + ", ".join(f"{k} = {v:g}" for k, v in params.items()) + \
+              " (plant and controller model alike; the paper's values are its own car's)"
+        text, md = car + "\n\n" + text, f"*{car}*\n\n" + md
     if args.markdown != "-":  # `--markdown -`: the Markdown alone on standard output
         print(text)
     for r in errors:
@@ -210,6 +240,9 @@ def add_subparser(sub) -> None:
                    help="a controller setting for DYC and YRIC (repeatable; as hil run --controller-option)")
     p.add_argument("--horizon", type=ranged("horizon_ms"), default=None, metavar="MS",
                    help="MPC prediction horizon of DYC and YRIC, ms (default: the paper's 50)")
+    p.add_argument("--param", action="append", default=[], metavar="GROUP.FIELD=VALUE",
+                   help="a what-if car: a plant and controller-model parameter over Table 1's for every run "
+                        "(repeatable; the names of a hil sweep axis, e.g. vehicle.kr=-79868.6, SI units)")
     p.add_argument("--timeout", type=flag(1.0, 86400.0, "s"), default=3600.0, metavar="S",
                    help="wall-time limit of one run (default 3600 s: a loaded machine runs them slowly; a "
                         "hung run still ends)")
