@@ -5,6 +5,8 @@ Each closed-loop test measures one figure of the README and prints it (`pytest -
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import uuid
 
 import can
@@ -174,9 +176,9 @@ def test_three_bit_corruption_gets_through_exactly_where_the_crc_is_blind():
     """Figure: 3-bit corruption at 20 % on the torque commands and the inverter feedback. CRC-8
     SAE J1850 misses 0.36-0.50 % of 3-bit patterns at our lengths (exhaustive count), so some
     corrupted frames do get through a long enough run. Asserted: a copy is delivered exactly
-    when its error pattern is one the CRC cannot see and the counter still fits (the syndromes,
-    computed independently of the codec, predict each delivery), and the delivered count agrees
-    with the table's rate."""
+    when its error pattern is one the CRC cannot see, the counter still fits (the syndromes,
+    computed independently of the codec, predict each) and its values stay inside the DBC's
+    ranges (by cantools' decode), and the count passing CRC and counter agrees with the table's rate."""
     from tests.e2e_count import run_counting
 
     mod = _residual()
@@ -185,8 +187,19 @@ def test_three_bit_corruption_gets_through_exactly_where_the_crc_is_blind():
     syn = {name: mod.syndromes(length, crc, 8, ctr) for name, (length, crc, ctr) in layout.items()}
     c = run_counting("corrupt:INV_*:0.2:3,seed:5", duration=3.0)
     assert c.result.error is None
+    import cantools
+
+    db = cantools.database.load_file(str(Path(__file__).parent.parent / "dbc" / "yric_hil.dbc"))
+
+    def outside_dbc_range(name: str, payload: bytes) -> bool:
+        """A value outside its signal's DBC minimum..maximum, by cantools' own decode (not ours)."""
+        msg = db.get_message_by_name(name)
+        values = msg.decode(payload, decode_choices=False)
+        return any((s.minimum is not None and values[s.name] < s.minimum - abs(s.scale) / 2)
+                   or (s.maximum is not None and values[s.name] > s.maximum + abs(s.scale) / 2) for s in msg.signals)
+
     expected = 0.0
-    blind = 0
+    blind = range_caught = 0
     for cp in c.copies:
         length, _, ctr = layout[cp.name]
         diff = int.from_bytes(cp.sent, "little") ^ int.from_bytes(cp.got, "little")
@@ -198,7 +211,12 @@ def test_three_bit_corruption_gets_through_exactly_where_the_crc_is_blind():
         crc_blind = x == 0
         if crc_blind and not set(bits) & ctr:
             blind += 1
-            assert cp.delivered is not None, (cp.name, bits)  # the CRC cannot see it: delivered
+            # the CRC cannot see it: delivered, unless the range check catches a value outside the DBC's
+            if outside_dbc_range(cp.name, bytes(cp.got)):
+                range_caught += 1
+                assert cp.delivered is None, (cp.name, bits)
+            else:
+                assert cp.delivered is not None, (cp.name, bits)
         if cp.delivered is not None:
             assert crc_blind, (cp.name, bits)  # never a corruption the CRC can see
     # the table's "acted on" rate: CRC-blind 3-bit patterns that leave the counter alone
@@ -212,10 +230,12 @@ def test_three_bit_corruption_gets_through_exactly_where_the_crc_is_blind():
     print(f"\n3-bit corruption: {len(c.copies)} corrupted copies received, {n} delivered "
           f"({len(c.acted_on)} with values other than sent); expected from the exhaustive rates: {crc_only:.2f} passing "
           f"the CRC, {expected:.2f} of them with the counter untouched; "
-          f"{blind} copies the CRC and counter could not see")
+          f"{blind} copies the CRC and counter could not see, {range_caught} of them caught by the range check")
     assert len(c.copies) > 1500
-    # Poisson bounds around the expectation (about 20): far outside them the rate or the count is wrong
-    assert expected - 4.0 * expected ** 0.5 - 1 <= n <= expected + 4.0 * expected ** 0.5 + 2
+    # Poisson bounds around the expectation (about 20) of what passes the CRC and the counter:
+    # far outside them the rate or the count is wrong
+    passed = n + range_caught
+    assert expected - 4.0 * expected ** 0.5 - 1 <= passed <= expected + 4.0 * expected ** 0.5 + 2
 
 
 def _zero_time(res, t_fault: float) -> float:

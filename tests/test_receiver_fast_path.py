@@ -236,4 +236,6 @@ def test_the_cases_reach_the_fast_path_and_are_told_apart():
     rx = Receiver(PROTO, names=[STATUS], sync_frames=0)
     for frame, now in GOOD + CASES["InvState raw 7 (DBC range 0..3)"]:
         r = rx._check(frame, now)
-    assert r[0] is FrameStatus.OK and r[2]["InvState"] == 7  # out of the DBC's range, yet taken: by all three paths
+    # a good CRC around a value outside the DBC's range: rejected and counted, by all three paths
+    assert r[0] is FrameStatus.RANGE and r[2]["InvState"] == 7
+    assert rx.stats.messages[STATUS].range_errors == 1 and rx.stats.total.rejected == 1

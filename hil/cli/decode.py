@@ -275,7 +275,8 @@ def _summary(path: str, n: int, rx, stats, special: dict | None = None) -> None:
     errors = special.get("error", 0) + stats.error_frames
     print(f"# {path}: {n + stats.error_frames} frames, {tot.accepted} decoded, {tot.rejected} rejected by E2E/length"
           f" (crc {tot.crc_errors}, counter repeat {tot.counter_repeats}, sequence {tot.sequence_errors},"
-          f" length {tot.length_errors}, decode {tot.decode_errors}, resync {tot.sync_frames}, bad time {tot.time_errors}),"
+          f" length {tot.length_errors}, decode {tot.decode_errors}, resync {tot.sync_frames}, bad time {tot.time_errors},"
+          f" range {tot.range_errors}),"
           f" {tot.lost} lost by counter,"
           f" {rx.stats.unknown} not in the DBC ({len(rx.stats.unknown_ids)} IDs),"
           f" {special.get('remote', 0)} remote requests, {errors} error frames", flush=True)

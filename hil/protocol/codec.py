@@ -152,6 +152,31 @@ def raw_range(sig: Any) -> tuple[int, int]:
     return (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
 
 
+def received_range(sig: Any) -> tuple[float, float] | None:
+    """The values a receiver accepts for a signal, or None where any value its bits can carry is
+    one: the DBC minimum..maximum when it is narrower than the raw range, widened by half a
+    quantum (the decoded raw * scale + offset of a value encoded at a bound may round past it);
+    for a float signal, the DBC range or all finite numbers (NaN and infinities never pass)."""
+    lo, hi = signal_range(sig)
+    if sig.is_float:
+        return lo, hi
+    raw_lo, raw_hi = raw_range(sig)
+    a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
+    if lo <= min(a, b) and hi >= max(a, b):
+        return None
+    slack = 0.5 * abs(sig.scale)
+    return lo - slack, hi + slack
+
+
+def out_of_range(checked: tuple, signals: dict) -> str | None:
+    """The first signal of `checked` ((name, lo, hi), `MessageSpec.range_checked`) whose value
+    is outside its accepted range (NaN too), or None."""
+    for name, lo, hi in checked:
+        if not lo <= signals[name] <= hi:
+            return name
+    return None
+
+
 def signal_range(sig: Any, float_bound: float = math.inf) -> tuple[float, float]:
     """Physical range a signal can carry: its raw range scaled (+-float_bound for a float
     signal), narrowed by the DBC min/max."""
@@ -205,7 +230,8 @@ class MessageSpec:
     `message` (the cantools Message), `name`, `frame_id`, `extended`, `length`, `cycle` (s, None
     for event messages), `scheme` (the `E2EScheme` or None), `signal_names`, `counter` / `crc`
     (`BitField` of the scheme's signals), `crc_layout` (`hil.protocol.e2e.CrcLayout`), `limits` (signal
-    -> physical range), `choices` (signal -> value table), and the generated `encode_fast` /
+    -> physical range), `range_checked` ((signal, lo, hi) of the signals a receiver range-checks,
+    `received_range`), `choices` (signal -> value table), and the generated `encode_fast` /
     `check_fast` functions of `hil.protocol.fastcodec` (None where the layout is not plain).
     """
 
@@ -214,7 +240,7 @@ class MessageSpec:
     __slots__ = (
         "message", "name", "frame_id", "extended", "length", "cycle", "scheme", "signal_names",
         "counter", "crc", "crc_layout", "limits", "choices", "_encode_fast", "_fast", "check_fast", "fd", "brs",
-        "check_memo", "sent_memo", "encode_checked", "counter_modulo", "max_delta_counter",
+        "check_memo", "sent_memo", "encode_checked", "counter_modulo", "max_delta_counter", "range_checked",
     )
 
     def __init__(self, message: Any, scheme: E2EScheme | None, fast: bool = False) -> None:
@@ -243,12 +269,17 @@ class MessageSpec:
                 self.crc_layout = CrcLayout(scheme, self.crc.byte_masks(), self.length)
         self.limits: dict[str, tuple[float, float]] = {}
         self.choices: dict[str, dict[int, str]] = {}
+        checked: list[tuple[str, float, float]] = []
         for s in message.signals:
             if not s.scale:
                 raise HilError(f"DBC: signal {s.name} of {self.name} has scale 0 (no value could be encoded)")
             self.limits[s.name] = signal_range(s)
+            accepted = received_range(s)
+            if accepted is not None:
+                checked.append((s.name, *accepted))
             if s.choices:
                 self.choices[s.name] = {int(k): str(v) for k, v in s.choices.items()}
+        self.range_checked = tuple(checked)
         # `fast`: straight-line functions generated from the layout (hil.protocol.fastcodec), None if not plain
         self._fast = fast
         self._encode_fast: Any = _UNBUILT  # built when first asked for (`encode_checked` is what encodes)
@@ -627,6 +658,7 @@ class FrameStatus(str, Enum):
     DECODE = "decode"  # cantools could not decode the payload
     SYNC = "sync"  # counter good, but still resynchronising after a sequence error (AUTOSAR E2E SYNC)
     TIME = "time"  # the receive time stamp is not a finite number
+    RANGE = "range"  # CRC good, but a signal's value is outside its DBC minimum..maximum (or NaN)
 
 
 _OK, _IGNORED = FrameStatus.OK, FrameStatus.IGNORED
@@ -645,6 +677,7 @@ class MessageStats:
     decode_errors: int = 0
     sync_frames: int = 0  # good frames held back while resynchronising after a sequence error
     time_errors: int = 0  # frames with a NaN/infinite receive time stamp
+    range_errors: int = 0  # frames with a signal outside its DBC range (CRC good: the sender sent it)
     lost: int = 0  # frames missing inside accepted counter jumps
     invalidations: int = 0  # times the message became invalid (consecutive errors)
     consecutive_errors: int = 0
@@ -652,7 +685,7 @@ class MessageStats:
     @property
     def rejected(self) -> int:
         return (self.length_errors + self.crc_errors + self.counter_repeats + self.sequence_errors + self.decode_errors
-                + self.sync_frames + self.time_errors)
+                + self.sync_frames + self.time_errors + self.range_errors)
 
 
 _COUNTED = [f.name for f in fields(MessageStats) if f.name != "consecutive_errors"]
@@ -694,7 +727,8 @@ class Receiver:
 
     - A frame with a wrong length, a bad CRC, a counter that did not advance, a counter jump
       beyond the scheme's `max_delta_counter` (plus the number of corrupt frames dropped since
-      the last good one), or an undecodable payload is dropped and counted.
+      the last good one), an undecodable payload, or a good CRC around a value outside its DBC
+      minimum..maximum (or NaN; `received_range`) is dropped and counted.
     - After `max_consecutive_errors` rejected frames in a row the message is invalid until
       `recover_frames` good frames in a row arrive.
     - A message is stale when no good frame came for `stale_multiple` x its DBC cycle time
@@ -800,6 +834,8 @@ class Receiver:
                         result = memo[1]
                     else:
                         result = fast(data)
+                        if info.range_checked and result[2] and out_of_range(info.range_checked, result[0]):
+                            return self._check_reference(frame, now)  # rejected there, and counted
                         info.check_memo = (bytes(data), result)
                 signals, counter, crc_ok = result
                 if crc_ok:
@@ -891,6 +927,11 @@ class Receiver:
             rx.corrupt += 1
             self._error(rx)
             return FrameStatus.CRC, signals, counter
+        if info.range_checked and out_of_range(info.range_checked, signals) is not None:
+            st.range_errors += 1  # dropped as a corrupt frame: its counter value allowed for
+            rx.corrupt += 1
+            self._error(rx)
+            return FrameStatus.RANGE, signals, counter
         return None, signals, counter
 
     def _alive_counter(self, rx: _RxState, info, counter: int, now: float):
