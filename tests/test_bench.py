@@ -223,6 +223,17 @@ def test_lost_feedback_stops_with_zero_torque(bench_bus, tmp_path):
     assert 0.0 < detect <= stale + 2 * 0.002 * SLOW + 1e-9
 
 
+def test_a_shutdown_that_does_not_complete_fails_the_run_even_at_its_normal_end(bench_bus, tmp_path):
+    bench = _bench(bench_bus, tmp_path, arm=True, duration=0.3)
+    c = lambda: bench.ctrl  # noqa: E731
+    # the inverters fall silent the moment the shutdown sequence starts: its wait for READY times out
+    _start_inverters(bench_bus, stop_when=lambda: c() is not None and c().sequence.name == "shutdown")
+    res = bench.run()
+    assert res.reason == "end of the scenario" and not res.fault
+    assert res.shutdown_failed is not None and res.shutdown_incomplete
+    assert res.exit_code == 1
+
+
 def test_crash_inside_the_loop_stops_with_zero_torque(bench_bus, tmp_path, monkeypatch):
     from hil.nodes.vehicle_node import VehicleNode
 

@@ -120,8 +120,15 @@ class BenchResult:
     saturated: dict = field(default_factory=dict)  # "MESSAGE.Signal" -> frames limited to the DBC range
 
     @property
+    def shutdown_incomplete(self) -> bool:
+        """The shutdown sequence failed, or zero torque was sent and the sequence never ended
+        (its time budget ran out): the devices may not be in their safe state."""
+        return self.shutdown_failed is not None or (self.zero_t is not None and self.off_t is None)
+
+    @property
     def exit_code(self) -> int:
-        return 1 if self.fault else 0
+        """1 after a fault or a shutdown that did not complete, even at a normal end; else 0."""
+        return 1 if self.fault or self.shutdown_incomplete else 0
 
 
 def _saturated(nodes) -> dict[str, int]:
