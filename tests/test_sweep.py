@@ -454,6 +454,16 @@ def test_compare_param_is_a_what_if_car_for_plant_and_controller_alike(cluster2)
         assert r["metrics"] != table1["metrics"]
 
 
+def test_the_what_if_label_gives_each_value_exactly_as_run():
+    from hil.cli.compare import car_label, parse_params
+
+    params = parse_params(["vehicle.kr=-79868.60703981243", "tyre.c_y=1.3"])
+    label = car_label(params)
+    assert "vehicle.kr = -79868.60703981243" in label and "tyre.c_y = 1.3" in label
+    given = [item.replace(" = ", "=") for item in label.split(": ", 1)[1].split(" (")[0].split(", ")]
+    assert parse_params(given) == params  # the label, given back to --param, is the same car
+
+
 @pytest.mark.parametrize("arg, says", [
     ("vehicle.kr", "GROUP.FIELD=VALUE is needed"),
     ("vehicle.no_such=1", "vehicle parameters have no field 'no_such'"),

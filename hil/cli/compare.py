@@ -103,7 +103,7 @@ def _table_rows(results, maneuvers, cases, rows_of, section, what, with_paper=Fa
 def parse_params(items) -> dict[str, float]:
     """`--param GROUP.FIELD=VALUE` settings (a plant and controller-model parameter, as a sweep
     axis names it: vehicle.kr, tyre.c_y, ...) as {name: value}; one line for a bad one."""
-    from hil.sweep.spec import canonical, check_name
+    from hil.sweep.spec import canonical, check_name, is_param
 
     out: dict[str, float] = {}
     for item in items:
@@ -111,8 +111,8 @@ def parse_params(items) -> dict[str, float]:
         name = name.strip()
         if not sep or not name:
             raise HilError(f"--param {item!r}: GROUP.FIELD=VALUE is needed (e.g. vehicle.kr=-79868.6)")
-        check_name(name, "--param")
-        if "." not in name:
+        check_name(name, "--param")  # an unknown name or group: its own line
+        if not is_param(name):  # a run input (speed_kmh, mu, ...): those have their own flags
             raise HilError(f"--param {name!r}: a parameter such as vehicle.kr is needed (run settings have their own flags)")
         try:
             number = float(value)
@@ -120,6 +120,13 @@ def parse_params(items) -> dict[str, float]:
             raise HilError(f"--param {name}={value!r}: a number is needed") from None
         out[name] = canonical(name, number)
     return out
+
+
+def car_label(params: dict[str, float]) -> str:
+    """The line above the tables of a what-if car: each parameter's value exactly as run (repr,
+    so that it can be given back to `--param` and runs the same car)."""
+    return ("not Table 1's car: " + ", ".join(f"{k} = {v!r}" for k, v in params.items())
+            + " (plant and controller model alike; the paper's values are its own car's)")
 
 
 def compare_spec(maneuvers, cases, duration=None, dyc_reading="paper", controller_options=(), horizon_ms=None,
@@ -207,8 +214,7 @@ def cmd_compare(args) -> int:
         md_parts.append(m)
     text, md = "\n".join(text_parts), "\n".join(md_parts)
     if params:  # not Table 1's car: say so above the tables
-        car = "not Table 1's car: " + ", ".join(f"{k} = {v:g}" for k, v in params.items()) + \
-              " (plant and controller model alike; the paper's values are its own car's)"
+        car = car_label(params)
         text, md = car + "\n\n" + text, f"*{car}*\n\n" + md
     if args.markdown != "-":  # `--markdown -`: the Markdown alone on standard output
         print(text)
