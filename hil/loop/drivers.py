@@ -181,55 +181,6 @@ class RealtimeDriver:
         return 0.0 if self.t0 is None else self.clock() - self.t0
 
 
-def _running_cpu() -> int | None:
-    """The CPU the calling thread runs on now (`/proc/thread-self/stat`'s processor field), or
-    None where that cannot be read."""
-    try:
-        with open("/proc/thread-self/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return int(fields[36])  # field 39 of proc(5); the first after the name is field 3
-    except (OSError, IndexError, ValueError):
-        return None
-
-
-def is_kernel_bus(bus) -> bool:
-    """A SocketCAN bus (a kernel CAN interface: vcan0, can0), by its python-can class."""
-    return type(bus).__module__.startswith("can.interfaces.socketcan")
-
-
-def hold_one_cpu(buses: Iterable) -> Callable[[], None]:
-    """Keep the calling thread on one CPU while it serves lockstep on a kernel CAN bus; the
-    returned function gives the thread its former CPUs back (a no-op where nothing was changed).
-
-    Why: Linux queues a frame sent on a SocketCAN interface on the sending CPU's receive backlog,
-    and on a busy machine leaves that backlog to the CPU's ksoftirqd thread for later. A thread
-    that moves to another CPU between a step's frames and its STEP_DONE can then have the STEP_DONE
-    delivered first: the master sends the next SYNC, and another node steps on an input of the step
-    before (seen on vcan0 in the CI's VM under load: one step in 520 of a `--processes` run).
-    Frames sent from one CPU are delivered in the order they were sent, which is the order a
-    lockstep run's determinism rests on. Local and virtual buses order frames in Python: untouched."""
-    import os
-
-    if not hasattr(os, "sched_setaffinity") or not any(is_kernel_bus(b) for b in buses):
-        return lambda: None
-    try:
-        allowed = os.sched_getaffinity(0)
-        if len(allowed) <= 1:
-            return lambda: None
-        cpu = _running_cpu()
-        os.sched_setaffinity(0, {cpu if cpu in allowed else min(allowed)})
-    except OSError:  # a container that refuses it: no worse than before
-        return lambda: None
-
-    def restore() -> None:
-        try:
-            os.sched_setaffinity(0, allowed)
-        except OSError:
-            pass
-
-    return restore
-
-
 class LockstepDriver:
     """The run's side of lockstep: the master's SYNC, the in-process nodes served, the
     acknowledgements collected. `before(k)` runs after SYNC(k) and before the nodes (flood
@@ -245,20 +196,16 @@ class LockstepDriver:
 
     def run(self, steps: int) -> None:
         master, nodes, before, progress = self.master, self.nodes, self.before, self.progress
-        restore = hold_one_cpu([master.bus, *(b for n in nodes for b in n.buses)])
-        try:
-            for k in range(steps):
-                self.k = k
-                master.send_sync(k)
-                if before is not None:
-                    before(k)
-                for node in nodes:
-                    node.service(0.0)
-                master.collect(k)
-                if progress is not None:
-                    progress(k)
-        finally:
-            restore()
+        for k in range(steps):
+            self.k = k
+            master.send_sync(k)
+            if before is not None:
+                before(k)
+            for node in nodes:
+                node.service(0.0)
+            master.collect(k)
+            if progress is not None:
+                progress(k)
 
     def end(self) -> None:
         """The end-of-run SYNC: nodes in other processes shut down and exit."""
@@ -275,19 +222,15 @@ def follow_lockstep(nodes: Sequence, idle_timeout: float, stop: Callable[[], boo
     after this one (`hil.loop.procs.FIRST_SYNC_TIMEOUT_S`)."""
     ready_at = time.monotonic() if ready_at is None else ready_at
     first_wait = idle_timeout if first_wait is None else max(idle_timeout, first_wait)
-    restore = hold_one_cpu(b for n in nodes for b in n.buses)
-    try:
-        while not stop() and not all(n.ended for n in nodes):
-            progressed = False
-            for n in nodes:
-                if not n.ended and n.service(0.0):
-                    progressed = True
-            if not progressed:
-                synced = any(n.step_index >= 0 for n in nodes)
-                last = max(n.last_sync_wall for n in nodes) if synced else ready_at
-                if time.monotonic() - last > (idle_timeout if synced else first_wait):
-                    return f"no SYNC for {idle_timeout:g} s: the lockstep master is gone"
-                time.sleep(0.0001)
-    finally:
-        restore()
+    while not stop() and not all(n.ended for n in nodes):
+        progressed = False
+        for n in nodes:
+            if not n.ended and n.service(0.0):
+                progressed = True
+        if not progressed:
+            synced = any(n.step_index >= 0 for n in nodes)
+            last = max(n.last_sync_wall for n in nodes) if synced else ready_at
+            if time.monotonic() - last > (idle_timeout if synced else first_wait):
+                return f"no SYNC for {idle_timeout:g} s: the lockstep master is gone"
+            time.sleep(0.0001)
     return None
