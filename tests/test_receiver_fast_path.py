@@ -239,3 +239,31 @@ def test_the_cases_reach_the_fast_path_and_are_told_apart():
     # a good CRC around a value outside the DBC's range: rejected and counted, by all three paths
     assert r[0] is FrameStatus.RANGE and r[2]["InvState"] == 7
     assert rx.stats.messages[STATUS].range_errors == 1 and rx.stats.total.rejected == 1
+
+
+def test_the_range_check_takes_floats_infinities_and_absent_signals():
+    """`received_range` / `out_of_range` at their edges: a float signal's infinities fail like NaN;
+    an integer signal at its DBC bound passes (the slack covers the decode's rounding); a signal
+    the payload does not carry (a multiplexed page) is not checked, never a KeyError."""
+    import math
+    from types import SimpleNamespace
+
+    from hil.protocol.codec import out_of_range, received_range
+
+    flt = SimpleNamespace(is_float=True, minimum=None, maximum=None, scale=1.0, offset=0.0, length=32,
+                          is_signed=True)
+    lo, hi = received_range(flt)
+    checked = (("x", lo, hi),)
+    assert out_of_range(checked, {"x": 1e300}) is None
+    for bad in (math.inf, -math.inf, math.nan):
+        assert out_of_range(checked, {"x": bad}) == "x", bad
+    narrow = SimpleNamespace(is_float=False, minimum=0.0, maximum=3.0, scale=0.1, offset=0.0, length=8,
+                             is_signed=False)
+    lo, hi = received_range(narrow)
+    checked = (("y", lo, hi),)
+    assert out_of_range(checked, {"y": 30 * 0.1}) is None  # 3.0000000000000004: the bound, decoded
+    assert out_of_range(checked, {"y": 31 * 0.1}) == "y"
+    assert out_of_range(checked, {}) is None
+    wide = SimpleNamespace(is_float=False, minimum=None, maximum=None, scale=1.0, offset=0.0, length=8,
+                           is_signed=False)
+    assert received_range(wide) is None  # every raw value is in range: nothing to check

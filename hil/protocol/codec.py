@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from collections import Counter
 from dataclasses import dataclass, field, fields
 from enum import Enum
@@ -158,8 +159,8 @@ def received_range(sig: Any) -> tuple[float, float] | None:
     quantum (the decoded raw * scale + offset of a value encoded at a bound may round past it);
     for a float signal, the DBC range or all finite numbers (NaN and infinities never pass)."""
     lo, hi = signal_range(sig)
-    if sig.is_float:
-        return lo, hi
+    if sig.is_float:  # finite bounds, so that +-inf fail as NaN does
+        return max(lo, -sys.float_info.max), min(hi, sys.float_info.max)
     raw_lo, raw_hi = raw_range(sig)
     a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
     if lo <= min(a, b) and hi >= max(a, b):
@@ -170,9 +171,11 @@ def received_range(sig: Any) -> tuple[float, float] | None:
 
 def out_of_range(checked: tuple, signals: dict) -> str | None:
     """The first signal of `checked` ((name, lo, hi), `MessageSpec.range_checked`) whose value
-    is outside its accepted range (NaN too), or None."""
+    is outside its accepted range (NaN too), or None. A signal the payload does not carry (a
+    multiplexed one of another page) is not checked."""
     for name, lo, hi in checked:
-        if not lo <= signals[name] <= hi:
+        v = signals.get(name, lo)
+        if not lo <= v <= hi:
             return name
     return None
 
