@@ -156,7 +156,17 @@ def test_processes_lockstep_run_matches_the_in_process_run(tmp_path, tmp_path_fa
     a, b = per_step(frames), per_step(ref["frames"])
     assert sorted(a) == sorted(b)
     diff = [t for t in sorted(a) if a[t] != b[t]]
-    assert not diff, f"{len(diff)} steps differ, first at t = {diff[0]} s: " + _explain(a[diff[0]], b[diff[0]])
+    assert not diff, (f"{len(diff)} steps differ, first at t = {diff[0]} s: " + _explain(a[diff[0]], b[diff[0]])
+                      + " | " + per_node_counts(out.get("node_frames", {}), ref["result"].node_frames()))
+
+
+def per_node_counts(processes: dict, in_process: dict) -> str:
+    """Each node's frames read and frames missing by its counters (`node_frames` of the run's
+    JSON), processes / in-process: a frame a node's socket dropped shows here, one delivered out
+    of order does not."""
+    keys = sorted({*processes, *in_process})
+    return "; ".join(f"{n}: read {processes.get(n, {}).get('read')} / {in_process.get(n, {}).get('read')}, "
+                     f"lost {processes.get(n, {}).get('lost')} / {in_process.get(n, {}).get('lost')}" for n in keys)
 
 
 def _explain(a: Counter, b: Counter) -> str:

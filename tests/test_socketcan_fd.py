@@ -23,7 +23,7 @@ from hil.protocol.codec import Codec, FrameStatus, Receiver
 from hil.logs.logio import read_log
 from hil.loop.runner import RunConfig, run
 from test_socketcan_basic import _LineReader, require_can_utils, require_vcan0
-from test_socketcan_closed_loop import ACK_TIMEOUT_S, RUN_WALL_LIMIT_S, _hil, _run_cli
+from test_socketcan_closed_loop import ACK_TIMEOUT_S, RUN_WALL_LIMIT_S, _hil, _run_cli, per_node_counts
 
 pytestmark = pytest.mark.socketcan
 
@@ -141,7 +141,8 @@ def test_fd_processes_lockstep_run_matches_the_in_process_run(tmp_path, tmp_path
     a, b = _per_step(frames), _per_step(ref["frames"])
     assert sorted(a) == sorted(b) and len(a) == round(SCENARIO["duration"] / 1e-3) + 1
     diff = [t for t in sorted(a) if a[t] != b[t]]
-    assert not diff, f"{len(diff)} steps differ, first at t = {diff[0]} s"
+    assert not diff, (f"{len(diff)} steps differ, first at t = {diff[0]} s | "
+                      + per_node_counts(out.get("node_frames", {}), ref["result"].node_frames()))
 
 
 def test_fd_candump_capture_decodes_completely(tmp_path_factory, capsys):

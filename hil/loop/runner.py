@@ -67,6 +67,13 @@ class RunResult:
                 "controller_trip": ctrl.get("trip_reason"),
                 "states": {n["node"]: n.get("state") for n in self.nodes if n.get("node") in yric.INVERTER_NODES}}
 
+    def node_frames(self) -> dict:
+        """Per node: the frames it read and the frames its counters saw missing (a frame its
+        socket dropped shows here). How many a node reads depends on the transport (a local bus
+        delivers only what a node listens to), so this is not in `can`."""
+        return {n["node"]: {"read": n.get("rx_frames", 0), "lost": n.get("lost_frames", 0)}
+                for n in self.nodes if "node" in n}
+
     def to_json(self) -> dict:
         c = self.config
         return {
@@ -85,6 +92,7 @@ class RunResult:
             "estimation": self.estimation or None,
             "timing": self.timing,
             "can": self.can_stats,
+            "node_frames": self.node_frames(),
             "saturated": dict(self.saturated),
             "error": self.error,
         }

@@ -280,7 +280,8 @@ class Node:
         return out
 
     def summary(self) -> dict:
-        rejected = sum(ch.receiver.stats.total.rejected for ch in self.channels)
+        totals = [ch.receiver.stats.total for ch in self.channels]
+        rejected = sum(t.rejected for t in totals)
         return {
             "saturated": self.saturated(),
             "node": self.name,
@@ -288,6 +289,7 @@ class Node:
             "rx_frames": self.stats.rx_frames,
             "steps": self.stats.steps,
             "e2e_rejected": rejected,
+            "lost_frames": sum(t.lost for t in totals),  # missing inside accepted counter jumps
             "late_ticks": self.stats.late_ticks,
             "missed_ticks": self.stats.missed_ticks,
         }
