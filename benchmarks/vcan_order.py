@@ -8,7 +8,8 @@ does not happen: see there.)
 
 A sender sends pairs: frame A(i) (ID 0x5A0), then frame B(i) (ID 0x5A1), the way a node sends
 a step's frames and then its STEP_DONE. A receiver in another process counts the pairs whose
-B(i) it read before A(i). Three ways of sending, in turn: the thread on one CPU throughout
+B(i) it read before A(i), and apart from them those whose A(i) it never read (a dropped frame,
+not a reordered one). Three ways of sending, in turn: the thread on one CPU throughout
 (`same`), the thread moved to another CPU between A(i) and B(i) by `sched_setaffinity`
 (`moved`: what a busy scheduler may do), and free (`free`: the scheduler's choice). `--busy N`
 CPU-bound processes run beside it (a busy machine); `--sinks N` more processes each read every
@@ -42,9 +43,13 @@ def _frame(can_id: int, i: int) -> bytes:
 
 
 def _receiver(channel: str, ready, out) -> None:
+    """Counts (B(i) read before A(i), A(i) never read though B(i) was, frames read). A B read
+    first waits for its A: only an A that comes after it makes the pair reordered; one that
+    never comes is a dropped frame, counted apart."""
     s = _socket(channel)
     ready.set()
     seen_a: set[int] = set()
+    b_first: set[int] = set()
     early = got = 0
     while True:
         can_id, _, data = struct.unpack(FMT, s.recv(16))
@@ -52,12 +57,15 @@ def _receiver(channel: str, ready, out) -> None:
         if can_id == A_ID:
             seen_a.add(i)
             got += 1
+            if i in b_first:
+                b_first.discard(i)
+                early += 1
         elif can_id == B_ID:
             got += 1
             if i not in seen_a:
-                early += 1
+                b_first.add(i)
         elif can_id == END_ID:
-            out.put((early, got))
+            out.put((early, len(b_first), got))
             return
 
 
@@ -72,7 +80,7 @@ def _busy() -> None:
         pass
 
 
-def run(channel: str, pairs: int, how: str, cpus: list[int]) -> tuple[int, int]:
+def run(channel: str, pairs: int, how: str, cpus: list[int]) -> tuple[int, int, int]:
     ready, out = mp.Event(), mp.Queue()
     rx = mp.Process(target=_receiver, args=(channel, ready, out), daemon=True)
     rx.start()
@@ -95,10 +103,10 @@ def run(channel: str, pairs: int, how: str, cpus: list[int]) -> tuple[int, int]:
         os.sched_setaffinity(0, allowed)
     time.sleep(0.2)
     s.send(_frame(END_ID, 0))
-    early, got = out.get(timeout=60)
+    early, lost_a, got = out.get(timeout=60)
     rx.join(5)
     s.close()
-    return early, got
+    return early, lost_a, got
 
 
 def main() -> int:
@@ -120,9 +128,9 @@ def main() -> int:
         h.start()
     try:
         for how in args.ways.split(","):
-            early, got = run(args.channel, args.pairs, how, cpus[:2])
-            print(f"vcan_order: {how:5s}: {early} of {args.pairs} pairs had B read before A "
-                  f"({got} of {2 * args.pairs} frames read; {args.busy} busy processes, {args.sinks} sinks beside)", flush=True)
+            early, lost_a, got = run(args.channel, args.pairs, how, cpus[:2])
+            print(f"vcan_order: {how:5s}: {early} of {args.pairs} pairs had B read before A, "
+                  f"{lost_a} had B read and A never ({got} of {2 * args.pairs} frames read; {args.busy} busy processes, {args.sinks} sinks beside)", flush=True)
     finally:
         for h in hogs:
             h.terminate()

@@ -153,6 +153,14 @@ def raw_range(sig: Any) -> tuple[int, int]:
     return (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
 
 
+def raw_physical_range(sig: Any) -> tuple[float, float]:
+    """An integer signal's raw range in physical units (raw * scale + offset at both ends),
+    lowest first: what its bits can carry, before the DBC minimum and maximum."""
+    raw_lo, raw_hi = raw_range(sig)
+    a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
+    return min(a, b), max(a, b)
+
+
 def received_range(sig: Any) -> tuple[float, float] | None:
     """The values a receiver accepts for a signal, or None where any value its bits can carry is
     one: the DBC minimum..maximum when it is narrower than the raw range, widened by half a
@@ -161,9 +169,8 @@ def received_range(sig: Any) -> tuple[float, float] | None:
     lo, hi = signal_range(sig)
     if sig.is_float:  # finite bounds, so that +-inf fail as NaN does
         return max(lo, -sys.float_info.max), min(hi, sys.float_info.max)
-    raw_lo, raw_hi = raw_range(sig)
-    a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
-    if lo <= min(a, b) and hi >= max(a, b):
+    a, b = raw_physical_range(sig)
+    if lo <= a and hi >= b:
         return None
     slack = 0.5 * abs(sig.scale)
     return lo - slack, hi + slack
@@ -186,9 +193,7 @@ def signal_range(sig: Any, float_bound: float = math.inf) -> tuple[float, float]
     if sig.is_float:
         lo, hi = -float_bound, float_bound
     else:
-        raw_lo, raw_hi = raw_range(sig)
-        a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
-        lo, hi = min(a, b), max(a, b)
+        lo, hi = raw_physical_range(sig)
     if sig.minimum is not None:
         lo = max(lo, sig.minimum)
     if sig.maximum is not None:
