@@ -1,0 +1,417 @@
+/* The plant's state derivative (sim_ecu/vehicle.py, `_derivative_model` and the part models it
+ * calls: `_tyre_model`, `_vertical_load_model`, `_body_model`, `_lifted_roll_model`) compiled:
+ * the same statements in the same order, so that every result is the same double, bit for bit.
+ *
+ * The Python functions are the reference and their docstrings the documentation (equations,
+ * the paper's sections). This file repeats their arithmetic only; `tests/test_plant_compiled.py`
+ * holds the two equal on random and closed-loop states. What keeps the bits equal:
+ *   - every operation is a C double operation in the Python expression's order (CPython's float
+ *     operations are the same IEEE operations; no contraction into fused multiply-adds:
+ *     setup.py passes -ffp-contract=off to GCC and Clang);
+ *   - math.sin, math.cos, math.atan, math.sqrt are CPython's calls of the C library's sin, cos,
+ *     atan, sqrt, called here the same way;
+ *   - Python's min(a, b) is a unless b < a; max(a, b) is a unless b > a (written out).
+ * A derivative that is not finite is not returned from here: the caller recomputes it in Python,
+ * which raises where Python raises (a division by zero, a domain error).
+ *
+ * derivative(constants, g, fallback) returns a callable with the signature of `deriv`,
+ * f(vx, vy, r, q, qd, w0, w1, w2, w3, u, detail=None) -> its 19-tuple. It computes here what it
+ * can (no friction brakes in u, no `detail`, a finite result) and hands the rest to `fallback`,
+ * the Python `deriv` of the same constants. constants: the `_PlantConstants` values in the order
+ * of `fields()`; g: the gravity of the Python module. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+#ifndef PLANT_DERIV_SOURCE_SHA256 /* setup.py defines it: the SHA-256 of this file when built */
+#define PLANT_DERIV_SOURCE_SHA256 ""
+#endif
+
+enum {
+    K_m, K_ms, K_hs, K_a, K_b, K_bs, K_rw, K_iz, K_ix, K_kphi, K_cphi, K_J, K_half, K_MSH, K_MSH2,
+    K_MSG, K_HF0, K_HR0, K_HL, K_chi, K_HRA, K_MUH, K_inv_bs, K_IX1, K_MR, K_cf, K_cr, K_mu,
+    K_ux_peak, K_uy_peak, K_CX, K_EX, K_CY, K_EY, K_CXF, K_KX, K_KYF, K_KYR, K_FZ0F, K_FZ0R,
+    K_FNOM, K_PDY2, K_PDX2, K_PKY2, K_INV_S0, K_VMIN, K_FRR, K_VRR, K_AERO, K_HALF_D, K_HC,
+    K_LOADSENS_K, K_COUNT
+};
+
+typedef struct {
+    PyObject_HEAD
+    double k[K_COUNT];
+    double G;           /* the gravity the Python module uses (controller.params.G) */
+    PyObject *fallback; /* the Python `deriv` of the same constants */
+} Constants;
+
+static void constants_dealloc(PyObject *self)
+{
+    Py_XDECREF(((Constants *)self)->fallback);
+    PyObject_Free(self);
+}
+
+static PyTypeObject ConstantsType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "sim_ecu._plant_deriv.Constants",
+    .tp_basicsize = sizeof(Constants),
+    .tp_dealloc = constants_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The plant's constants as doubles (bound to a compiled derivative).",
+};
+
+/* `tyre` of `_tyre_model` */
+static void tyre(const double *k, double vxw, double vyw, double w, double fz, double ky0, double cpf,
+                 double fz0, double *fx_out, double *fy_out, double *kappa_out, double *alpha_out)
+{
+    double vden = vxw > 0.0 ? vxw : -vxw;
+    if (vden < k[K_VMIN])
+        vden = k[K_VMIN];
+    double kappa = (w * k[K_rw] - vxw) / vden;
+    double alpha = atan(vyw / vden);
+    *kappa_out = kappa;
+    *alpha_out = alpha;
+    if (fz <= 0.0) {
+        *fx_out = 0.0;
+        *fy_out = 0.0;
+        return;
+    }
+    double dfz = (fz - k[K_FNOM]) / k[K_FNOM];
+    double fy_fac = 1.0 + k[K_PDY2] * dfz;
+    if (fy_fac < 0.1)
+        fy_fac = 0.1;
+    double fx_fac = 1.0 + k[K_PDX2] * dfz;
+    if (fx_fac < 0.1)
+        fx_fac = 0.1;
+    double kk = k[K_LOADSENS_K] != 0.0 ? (fz0 / fz) * sin(2.0 * atan(fz / (k[K_PKY2] * fz0))) * k[K_INV_S0] : 1.0;
+    double sx = kappa * k[K_KX] / fx_fac;
+    double sy = alpha * ky0 * kk / fy_fac;
+    double s = sqrt(sx * sx + sy * sy);
+    if (s < 1e-12) {
+        *fx_out = k[K_CXF] * fz * kappa;
+        *fy_out = -cpf * kk * fz * alpha;
+        return;
+    }
+    double dd = k[K_mu] * fz / s;
+    double ux = k[K_ux_peak] * s;
+    double fx;
+    if (k[K_EX] == 0.0)
+        fx = dd * fx_fac * sin(k[K_CX] * atan(ux)) * sx;
+    else
+        fx = dd * fx_fac * sin(k[K_CX] * atan(ux - k[K_EX] * (ux - atan(ux)))) * sx;
+    double uy = k[K_uy_peak] * s;
+    double fy = -dd * fy_fac * sin(k[K_CY] * atan(uy - k[K_EY] * (uy - atan(uy)))) * sy;
+    *fx_out = fx;
+    *fy_out = fy;
+}
+
+/* `vertical_loads` of `_vertical_load_model` */
+static void vertical_loads(const double *k, double q, double qd, double fxs, double fyf, double fyr,
+                           double ay, long side, double *fz)
+{
+    double hf = k[K_HF0] - fxs * k[K_HL];
+    double hr = k[K_HR0] + fxs * k[K_HL];
+    if (hf < 0.0)
+        hf = 0.0;
+    if (hr < 0.0)
+        hr = 0.0;
+    if (side == 1) {
+        fz[0] = 0.0; fz[1] = 2.0 * hf; fz[2] = 0.0; fz[3] = 2.0 * hr;
+        return;
+    }
+    if (side == -1) {
+        fz[0] = 2.0 * hf; fz[1] = 0.0; fz[2] = 2.0 * hr; fz[3] = 0.0;
+        return;
+    }
+    double msusp = k[K_kphi] * q + k[K_cphi] * qd;
+    double dff = (k[K_chi] * msusp + k[K_HRA] * fyf + k[K_MUH] * ay) * k[K_inv_bs];
+    double dfr = ((1.0 - k[K_chi]) * msusp + k[K_HRA] * fyr + k[K_MUH] * ay) * k[K_inv_bs];
+    double total = dff + dfr;
+    if (dff > hf) {
+        dff = hf;
+        dfr = total - hf;
+    } else if (dff < -hf) {
+        dff = -hf;
+        dfr = total + hf;
+    }
+    if (dfr > hr) {
+        dfr = hr;
+        double a = total - hr; /* min(total - hr, hf) */
+        dff = (hf < a) ? hf : a;
+    } else if (dfr < -hr) {
+        dfr = -hr;
+        double a = total + hr; /* max(total + hr, -hf) */
+        double b = -hf;
+        dff = (b > a) ? b : a;
+    }
+    fz[0] = hf - dff; fz[1] = hf + dff; fz[2] = hr - dfr; fz[3] = hr + dfr;
+}
+
+/* `lifted_roll_moment` of `_lifted_roll_model` */
+static double lifted_roll_moment(const double *k, double g, double theta_out, double ay_out, double sin_phis_out)
+{
+    double dc = k[K_HALF_D] - k[K_MR] * k[K_hs] * sin_phis_out;
+    double ct = cos(theta_out);
+    double st = sin(theta_out);
+    return k[K_m] * ay_out * (k[K_HC] * ct + dc * st) - k[K_m] * g * (dc * ct - k[K_HC] * st);
+}
+
+/* `body_accelerations` of `_body_model` */
+static void body_accelerations(const double *k, double vx, double vy, double r, double phi, double phi_dot,
+                               double FX, double FY, double MZ, int lifted, double sin_phis, double *out)
+{
+    const double MSH = k[K_MSH], MSH2 = k[K_MSH2], m = k[K_m], iz = k[K_iz];
+    if (lifted) {
+        double sp = sin_phis;
+        double a12 = MSH * sp;
+        double a22 = iz + MSH2 * sp * sp;
+        double b1 = FX + m * r * vy;
+        double b2 = MZ + MSH * sp * r * vy;
+        double det = m * a22 - a12 * a12;
+        out[0] = (b1 * a22 - a12 * b2) / det;
+        out[1] = (FY - m * r * vx - MSH * sp * r * r) / m;
+        out[2] = (m * b2 - a12 * b1) / det;
+        out[3] = 0.0;
+        return;
+    }
+    double sp = sin(phi);
+    double cp = cos(phi);
+    double a12 = MSH * sp;
+    double a22 = iz + MSH2 * sp * sp;
+    double b1 = FX + m * r * vy - 2.0 * MSH * r * cp * phi_dot;
+    double b2 = MZ + MSH * sp * r * vy - 2.0 * MSH2 * r * sp * cp * phi_dot;
+    double det = m * a22 - a12 * a12;
+    double mc = MSH * cp;
+    double c1 = FY - m * r * vx - MSH * sp * (phi_dot * phi_dot + r * r);
+    double c2 = mc * r * vx + MSH2 * r * r * sp * cp + k[K_MSG] * sp - k[K_kphi] * phi - k[K_cphi] * phi_dot;
+    double det2 = m * k[K_ix] - mc * mc;
+    out[0] = (b1 * a22 - a12 * b2) / det;
+    out[1] = (c1 * k[K_ix] + mc * c2) / det2;
+    out[2] = (m * b2 - a12 * b1) / det;
+    out[3] = (m * c2 + mc * c1) / det2;
+}
+
+static double rolling_factor(double rr)
+{
+    return rr > 1.0 ? 1.0 : (rr < -1.0 ? -1.0 : rr);
+}
+
+/* `deriv` of `_derivative_model`, without friction brakes; returns 0 when a result is not finite */
+static int deriv(const Constants *c, const double *x, const double *u, long side, double *res)
+{
+    const double *k = c->k;
+    const double vx = x[0], vy = x[1], r = x[2], q = x[3], qd = x[4];
+    const double w0 = x[5], w1 = x[6], w2 = x[7], w3 = x[8];
+    const double t0 = u[0], t1 = u[1], t2 = u[2], t3 = u[3], cd = u[4], sd = u[5];
+    const double a = k[K_a], b = k[K_b], half = k[K_half], rw = k[K_rw], m = k[K_m];
+    double fz[4];
+    vertical_loads(k, q, qd, u[6], u[7], u[8], u[9], side, fz);
+    double rh = r * half;
+    double vyf = vy + r * a;
+    double vyr = vy - r * b;
+    double vl = vx - rh;
+    double vr = vx + rh;
+    double vx0w = vl * cd + vyf * sd;
+    double vy0w = -vl * sd + vyf * cd;
+    double vx1w = vr * cd + vyf * sd;
+    double vy1w = -vr * sd + vyf * cd;
+    double fx0, fy0, k0, a0, fx1, fy1, k1, a1, fx2, fy2, k2, a2, fx3, fy3, k3, a3;
+    tyre(k, vx0w, vy0w, w0, fz[0], k[K_KYF], k[K_cf], k[K_FZ0F], &fx0, &fy0, &k0, &a0);
+    tyre(k, vx1w, vy1w, w1, fz[1], k[K_KYF], k[K_cf], k[K_FZ0F], &fx1, &fy1, &k1, &a1);
+    tyre(k, vl, vyr, w2, fz[2], k[K_KYR], k[K_cr], k[K_FZ0R], &fx2, &fy2, &k2, &a2);
+    tyre(k, vr, vyr, w3, fz[3], k[K_KYR], k[K_cr], k[K_FZ0R], &fx3, &fy3, &k3, &a3);
+    (void)k0; (void)a0; (void)k1; (void)a1; (void)k2; (void)a2; (void)k3; (void)a3;
+    double fxb0 = fx0 * cd - fy0 * sd;
+    double fyb0 = fx0 * sd + fy0 * cd;
+    double fxb1 = fx1 * cd - fy1 * sd;
+    double fyb1 = fx1 * sd + fy1 * cd;
+    double fxs = fxb0 + fxb1 + fx2 + fx3;
+    double fyf = fyb0 + fyb1;
+    double fyr = fy2 + fy3;
+    double faero = -k[K_AERO] * vx * (vx > 0.0 ? vx : -vx);
+    double FY = fyf + fyr;
+    double MZ = a * fyf - b * fyr + half * (fxb1 - fxb0 + fx3 - fx2);
+    double rr0 = w0 * rw / k[K_VRR];
+    double rr1 = w1 * rw / k[K_VRR];
+    double rr2 = w2 * rw / k[K_VRR];
+    double rr3 = w3 * rw / k[K_VRR];
+    double m0 = k[K_FRR] * fz[0] * rolling_factor(rr0);
+    double m1 = k[K_FRR] * fz[1] * rolling_factor(rr1);
+    double m2 = k[K_FRR] * fz[2] * rolling_factor(rr2);
+    double m3 = k[K_FRR] * fz[3] * rolling_factor(rr3);
+    double n0 = t0 - rw * fx0 - m0;
+    double n1 = t1 - rw * fx1 - m1;
+    double n2 = t2 - rw * fx2 - m2;
+    double n3 = t3 - rw * fx3 - m3;
+    double pbrake = 0.0;
+    double acc[4], qdd, pdamp;
+    if (side == 0) {
+        body_accelerations(k, vx, vy, r, q, qd, fxs + faero, FY, MZ, 0, 0.0, acc);
+        qdd = acc[3];
+        pdamp = k[K_cphi] * qd * qd;
+    } else {
+        double sps = sin(u[10]);
+        double ds = (double)side;
+        body_accelerations(k, vx, vy, r, 0.0, 0.0, fxs + faero, FY, MZ, 1, sps, acc);
+        qdd = ds * lifted_roll_moment(k, c->G, ds * q, ds * FY / m, ds * sps) / k[K_IX1];
+        pdamp = 0.0;
+    }
+    double dvx = acc[0], dvy = acc[1], dr = acc[2];
+    double ay = dvy + r * vx;
+    double pmotor = t0 * w0 + t1 * w1 + t2 * w2 + t3 * w3;
+    double pslip = (fx0 * (w0 * rw - vx0w) - fy0 * vy0w + fx1 * (w1 * rw - vx1w) - fy1 * vy1w
+                    + fx2 * (w2 * rw - vl) - fy2 * vyr + fx3 * (w3 * rw - vr) - fy3 * vyr);
+    double prr = m0 * w0 + m1 * w1 + m2 * w2 + m3 * w3;
+    const double J = k[K_J];
+    res[0] = dvx; res[1] = dvy; res[2] = dr; res[3] = qd; res[4] = qdd;
+    res[5] = n0 / J; res[6] = n1 / J; res[7] = n2 / J; res[8] = n3 / J;
+    res[9] = fxs; res[10] = fyf; res[11] = fyr; res[12] = ay;
+    res[13] = pmotor; res[14] = pslip; res[15] = prr; res[16] = -faero * vx; res[17] = pdamp; res[18] = pbrake;
+    for (int i = 0; i < 19; i++)
+        if (!isfinite(res[i]))
+            return 0;
+    return 1;
+}
+
+static int as_double(PyObject *o, double *out)
+{
+    if (PyFloat_CheckExact(o)) {
+        *out = PyFloat_AS_DOUBLE(o);
+        return 1;
+    }
+    double v = PyFloat_AsDouble(o);
+    if (v == -1.0 && PyErr_Occurred())
+        return 0;
+    *out = v;
+    return 1;
+}
+
+/* Exactly floats (and the lift side exactly an int): what the plant passes. Anything else, and
+ * every case the compiled path leaves out, goes to the Python `deriv`, which then decides. */
+static int exact_float(PyObject *o, double *out)
+{
+    if (!PyFloat_CheckExact(o))
+        return 0;
+    *out = PyFloat_AS_DOUBLE(o);
+    return 1;
+}
+
+static PyObject *call_deriv(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    const Constants *c = (const Constants *)self;
+    double x[9], u[11], res[19];
+    long side;
+    PyObject *ut;
+    if (nargs != 10) /* `detail` given (or a wrong call: Python's own error) */
+        goto python;
+    for (int i = 0; i < 9; i++)
+        if (!exact_float(args[i], &x[i]))
+            goto python;
+    ut = args[9];
+    if (!PyTuple_CheckExact(ut) || PyTuple_GET_SIZE(ut) != 13 || PyTuple_GET_ITEM(ut, 12) != Py_None)
+        goto python; /* friction brakes (u[12]) */
+    for (int i = 0; i < 10; i++)
+        if (!exact_float(PyTuple_GET_ITEM(ut, i), &u[i]))
+            goto python;
+    if (!PyLong_CheckExact(PyTuple_GET_ITEM(ut, 10)) || !exact_float(PyTuple_GET_ITEM(ut, 11), &u[10]))
+        goto python;
+    side = PyLong_AsLong(PyTuple_GET_ITEM(ut, 10));
+    if (side == -1 && PyErr_Occurred()) {
+        PyErr_Clear();
+        goto python;
+    }
+    if (!deriv(c, x, u, side, res))
+        goto python;
+    PyObject *t = PyTuple_New(19);
+    if (t == NULL)
+        return NULL;
+    for (int i = 0; i < 19; i++) {
+        PyObject *f = PyFloat_FromDouble(res[i]);
+        if (f == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, f);
+    }
+    return t;
+python:
+    return PyObject_Vectorcall(c->fallback, args, (size_t)nargs, NULL);
+}
+
+static PyMethodDef call_def = {"deriv", (PyCFunction)(void (*)(void))call_deriv, METH_FASTCALL,
+                               "The plant's state derivative (compiled; see sim_ecu/vehicle.py `deriv`)."};
+
+static PyObject *derivative(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3 || !PyTuple_Check(args[0]) || PyTuple_GET_SIZE(args[0]) != K_COUNT || !PyCallable_Check(args[2])) {
+        PyErr_Format(PyExc_TypeError, "derivative(constants, g, fallback): constants the tuple of %d values", K_COUNT);
+        return NULL;
+    }
+    Constants *c = PyObject_New(Constants, &ConstantsType);
+    if (c == NULL)
+        return NULL;
+    Py_INCREF(args[2]);
+    c->fallback = args[2];
+    for (int i = 0; i < K_COUNT; i++) {
+        PyObject *o = PyTuple_GET_ITEM(args[0], i);
+        double v;
+        if (PyBool_Check(o))
+            v = (o == Py_True) ? 1.0 : 0.0;
+        else if (!as_double(o, &v)) {
+            Py_DECREF(c);
+            return NULL;
+        }
+        c->k[i] = v;
+    }
+    if (!as_double(args[1], &c->G)) {
+        Py_DECREF(c);
+        return NULL;
+    }
+    PyObject *f = PyCFunction_New(&call_def, (PyObject *)c);
+    Py_DECREF(c);
+    return f;
+}
+
+static PyObject *fields(PyObject *module, PyObject *unused)
+{
+    static const char *names[] = {
+        "m", "ms", "hs", "a", "b", "bs", "rw", "iz", "ix", "kphi", "cphi", "J", "half", "MSH", "MSH2",
+        "MSG", "HF0", "HR0", "HL", "chi", "HRA", "MUH", "inv_bs", "IX1", "MR", "cf", "cr", "mu",
+        "ux_peak", "uy_peak", "CX", "EX", "CY", "EY", "CXF", "KX", "KYF", "KYR", "FZ0F", "FZ0R",
+        "FNOM", "PDY2", "PDX2", "PKY2", "INV_S0", "VMIN", "FRR", "VRR", "AERO", "HALF_D", "HC",
+        "LOADSENS_K"};
+    PyObject *t = PyTuple_New(K_COUNT);
+    if (t == NULL)
+        return NULL;
+    for (int i = 0; i < K_COUNT; i++) {
+        PyObject *s = PyUnicode_FromString(names[i]);
+        if (s == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, s);
+    }
+    return t;
+}
+
+static PyMethodDef methods[] = {
+    {"derivative", (PyCFunction)(void (*)(void))derivative, METH_FASTCALL,
+     "derivative(constants, g, fallback) -> the compiled `deriv` (constants in the order of fields())."},
+    {"fields", fields, METH_NOARGS, "The constants' field names, in the order `derivative` takes them."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_plant_deriv",
+                                       "The plant's state derivative, compiled (sim_ecu/_plant_deriv.c).",
+                                       -1, methods};
+
+PyMODINIT_FUNC PyInit__plant_deriv(void)
+{
+    if (PyType_Ready(&ConstantsType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&moduledef);
+    if (m == NULL)
+        return NULL;
+    if (PyModule_AddStringConstant(m, "source_sha256", PLANT_DERIV_SOURCE_SHA256) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
