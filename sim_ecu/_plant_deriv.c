@@ -16,7 +16,7 @@
  *
  * derivative(constants, g, fallback) returns a callable with the signature of `deriv`,
  * f(vx, vy, r, q, qd, w0, w1, w2, w3, u, detail=None) -> its 19-tuple. It computes here what it
- * can (no friction brakes in u, no `detail`, a finite result) and hands the rest to `fallback`,
+ * can (no friction brakes in u, a finite result) and hands the rest to `fallback`,
  * the Python `deriv` of the same constants. constants: the `_PlantConstants` values in the order
  * of `fields()`; g: the gravity of the Python module. */
 
@@ -194,8 +194,10 @@ static double rolling_factor(double rr)
     return rr > 1.0 ? 1.0 : (rr < -1.0 ? -1.0 : rr);
 }
 
-/* `deriv` of `_derivative_model`, without friction brakes; returns 0 when a result is not finite */
-static int deriv(const Constants *c, const double *x, const double *u, long side, double *res)
+/* `deriv` of `_derivative_model`, without friction brakes; returns 0 when a result is not finite.
+ * det (22 values, or NULL): what `deriv` puts in `detail`, flat: fz, kappa, alpha, fx, fy (four
+ * each), the longitudinal and the lateral acceleration. */
+static int deriv(const Constants *c, const double *x, const double *u, long side, double *res, double *det)
 {
     const double *k = c->k;
     const double vx = x[0], vy = x[1], r = x[2], q = x[3], qd = x[4];
@@ -218,7 +220,6 @@ static int deriv(const Constants *c, const double *x, const double *u, long side
     tyre(k, vx1w, vy1w, w1, fz[1], k[K_KYF], k[K_cf], k[K_FZ0F], &fx1, &fy1, &k1, &a1);
     tyre(k, vl, vyr, w2, fz[2], k[K_KYR], k[K_cr], k[K_FZ0R], &fx2, &fy2, &k2, &a2);
     tyre(k, vr, vyr, w3, fz[3], k[K_KYR], k[K_cr], k[K_FZ0R], &fx3, &fy3, &k3, &a3);
-    (void)k0; (void)a0; (void)k1; (void)a1; (void)k2; (void)a2; (void)k3; (void)a3;
     double fxb0 = fx0 * cd - fy0 * sd;
     double fyb0 = fx0 * sd + fy0 * cd;
     double fxb1 = fx1 * cd - fy1 * sd;
@@ -256,6 +257,15 @@ static int deriv(const Constants *c, const double *x, const double *u, long side
     }
     double dvx = acc[0], dvy = acc[1], dr = acc[2];
     double ay = dvy + r * vx;
+    if (det != NULL) {
+        const double d[22] = {fz[0], fz[1], fz[2], fz[3], k0, k1, k2, k3, a0, a1, a2, a3,
+                              fx0, fx1, fx2, fx3, fy0, fy1, fy2, fy3, dvx - r * vy, ay};
+        for (int i = 0; i < 22; i++) {
+            if (!isfinite(d[i]))
+                return 0;
+            det[i] = d[i];
+        }
+    }
     double pmotor = t0 * w0 + t1 * w1 + t2 * w2 + t3 * w3;
     double pslip = (fx0 * (w0 * rw - vx0w) - fy0 * vy0w + fx1 * (w1 * rw - vx1w) - fy1 * vy1w
                     + fx2 * (w2 * rw - vl) - fy2 * vyr + fx3 * (w3 * rw - vr) - fy3 * vyr);
@@ -294,13 +304,48 @@ static int exact_float(PyObject *o, double *out)
     return 1;
 }
 
+static PyObject *float_tuple(const double *v, int n)
+{
+    PyObject *t = PyTuple_New(n);
+    if (t == NULL)
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *f = PyFloat_FromDouble(v[i]);
+        if (f == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, f);
+    }
+    return t;
+}
+
+/* detail.extend((fz, kappa, alpha, fx, fy, ax, ay)) as `deriv` does: five 4-tuples, two floats */
+static int append_detail(PyObject *detail, const double *det)
+{
+    for (int i = 0; i < 7; i++) {
+        PyObject *item = i < 5 ? float_tuple(det + 4 * i, 4) : PyFloat_FromDouble(det[20 + (i - 5)]);
+        if (item == NULL)
+            return -1;
+        int rc = PyList_Append(detail, item);
+        Py_DECREF(item);
+        if (rc < 0)
+            return -1;
+    }
+    return 0;
+}
+
 static PyObject *call_deriv(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     const Constants *c = (const Constants *)self;
-    double x[9], u[11], res[19];
+    double x[9], u[11], res[19], det[22];
     long side;
-    PyObject *ut;
-    if (nargs != 10) /* `detail` given (or a wrong call: Python's own error) */
+    PyObject *ut, *detail = NULL;
+    if (nargs == 11 && args[10] != Py_None) {
+        if (!PyList_CheckExact(args[10]))
+            goto python;
+        detail = args[10];
+    } else if (nargs != 10 && nargs != 11) /* a wrong call: Python's own error */
         goto python;
     for (int i = 0; i < 9; i++)
         if (!exact_float(args[i], &x[i]))
@@ -318,20 +363,11 @@ static PyObject *call_deriv(PyObject *self, PyObject *const *args, Py_ssize_t na
         PyErr_Clear();
         goto python;
     }
-    if (!deriv(c, x, u, side, res))
+    if (!deriv(c, x, u, side, res, detail != NULL ? det : NULL))
         goto python;
-    PyObject *t = PyTuple_New(19);
-    if (t == NULL)
+    if (detail != NULL && append_detail(detail, det) < 0)
         return NULL;
-    for (int i = 0; i < 19; i++) {
-        PyObject *f = PyFloat_FromDouble(res[i]);
-        if (f == NULL) {
-            Py_DECREF(t);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(t, i, f);
-    }
-    return t;
+    return float_tuple(res, 19);
 python:
     return PyObject_Vectorcall(c->fallback, args, (size_t)nargs, NULL);
 }

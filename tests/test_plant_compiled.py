@@ -26,6 +26,12 @@ def bits(values) -> list[bytes]:
     return [struct.pack("<d", float(v)) for v in values]
 
 
+def flat(detail: list) -> list:
+    """`deriv`'s detail (five 4-tuples and two floats) as one list of 22 floats."""
+    assert len(detail) == 7
+    return [v for item in detail for v in (item if isinstance(item, tuple) else (item,))]
+
+
 def both(params=DEFAULT, mu=0.6, config=None):
     """(compiled, Python) derivatives of one plant's constants."""
     plant = VehiclePlant(params, mu, 20.0, config)
@@ -75,6 +81,10 @@ def test_random_states_give_the_same_bits(variant):
         x, u = random_state(rng)
         a, b = fast(*x, u), py(*x, u)
         assert bits(a) == bits(b), (x, u)
+        if rng.random() < 0.1:  # with `detail` (the plant's outputs): the same, and the same detail
+            da, db = [], []
+            assert bits(fast(*x, u, da)) == bits(a) and bits(py(*x, u, db)) == bits(b)
+            assert bits(flat(da)) == bits(flat(db)), (x, u)
         lifted += u[10] != 0
     assert lifted > 4000  # the lifted branches were visited
     # zero slip (the s < 1e-12 branch) and unloaded wheels (fz <= 0) in particular
@@ -88,9 +98,18 @@ def test_random_states_give_the_same_bits(variant):
     assert unloaded == 3
 
 
+class _Extendable:
+    def __init__(self):
+        self.items = []
+
+    def extend(self, values):
+        self.items.extend(values)
+
+
 def test_what_the_compiled_path_leaves_to_python():
-    """Friction brakes, `detail`, inputs that are not exactly floats, and a result that is not
-    finite: the Python derivative's answer (or its error)."""
+    """Friction brakes, inputs that are not exactly floats, a detail that is not a list, and a
+    result that is not finite: the Python derivative's answer (or its error); `detail` itself is
+    computed here."""
     locknet_py = [0.0] * 4
     plant = VehiclePlant(DEFAULT, 0.6, 20.0)
     k = vm.plant_constants(plant.params, plant.config, plant.geometry, plant.mu)
@@ -105,7 +124,10 @@ def test_what_the_compiled_path_leaves_to_python():
     assert locknet_py[0] != 0.0 and bits(got) == bits(py(*x, ub))
     # detail: filled as the Python derivative fills it
     d1, d2 = [], []
-    assert bits(fast(*x, u, d1)) == bits(py(*x, u, d2)) and d1 == d2 and len(d1) == 7
+    assert bits(fast(*x, u, d1)) == bits(py(*x, u, d2)) and bits(flat(d1)) == bits(flat(d2))
+    # a detail that is not a list: the Python derivative's (it extends whatever it is given)
+    d3 = _Extendable()
+    assert bits(fast(*x, u, d3)) == bits(py(*x, u)) and bits(flat(d3.items)) == bits(flat(d2))
     # numpy scalars and ints are not exactly floats: Python computes them (the same numbers)
     xn = [np.float64(v) for v in x]
     assert bits(fast(*xn, u)) == bits(py(*x, u))
