@@ -19,6 +19,7 @@ import sys
 
 import hil
 from hil.buses.bus import merge_bus_flags
+from hil.cli._files import check_files
 from hil import errors
 from hil.errors import HilError
 from hil.validate import escape
@@ -76,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        check_files(args)  # no output onto an input or onto another output, before anything is written
         merge_bus_flags(args)
         if any(getattr(args, name, None) == "-" for name in errors.STDOUT_OPTIONS):
             # Data to standard output: everything else the command prints goes to standard error.

@@ -17,6 +17,7 @@ from hil.errors import HilError
 from hil.loop.options import profile_file_help
 from hil.loop.realtime import add_realtime_arguments, policy_from_args
 from hil.validate import ranged
+from hil.cli._files import declare_files
 
 NAME = "bench"
 HELP = "run the controller and the simulated vehicle in real time against real inverters (safe by construction)"
@@ -131,6 +132,7 @@ def add_subparser(sub) -> None:
     _safety_arguments(p, "bench")
     add_realtime_arguments(p, "the bench loop")
     p.set_defaults(func=cmd_bench)
+    declare_files(p, inputs={"profile": "--profile"}, outputs={"log": "--log"})
     sub2 = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
     _add_commission(sub2)
 
@@ -168,3 +170,4 @@ def _add_commission(sub) -> None:
     _safety_arguments(p, "commission")
     add_realtime_arguments(p, "the commissioning loop")
     p.set_defaults(func=cmd_commission)
+    declare_files(p, inputs={"profile": "--profile", "sim_profile": "--sim-profile"}, outputs={})

@@ -7,6 +7,7 @@ from typing import Any
 from hil.protocol.canfd import brs_of, classic_frame_bits, fd_frame_bits
 from hil.errors import HilError, write_json
 from hil.validate import ranged
+from hil.cli._files import declare_files
 
 NAME = "busload"
 HELP = "worst-case CAN / CAN FD bus load of a DBC's cyclic messages"
@@ -131,3 +132,4 @@ def add_subparser(subparsers) -> None:
                    help="CAN FD data-phase bit/s (default: the DBC's BaudrateCANFD)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the table as JSON")
     p.set_defaults(func=run)
+    declare_files(p, inputs={"dbc": "--dbc"}, outputs={"json": "--json"})

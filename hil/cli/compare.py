@@ -12,6 +12,7 @@ import sys
 
 from hil.errors import HilError, write_json, write_output
 from hil.validate import flag, ranged
+from hil.cli._files import declare_files
 
 NAME = "compare"
 HELP = "regenerate the paper's Tables 5-7 (no control / DYC / YRIC, cases 1-4), optionally beside the paper's"
@@ -269,3 +270,4 @@ def add_subparser(sub) -> None:
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--markdown", default=None, metavar="FILE")
     p.set_defaults(func=cmd_compare)
+    declare_files(p, inputs={"scenario": "--scenario"}, outputs={"output": "-o", "json": "--json", "markdown": "--markdown"})

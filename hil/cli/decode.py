@@ -10,6 +10,7 @@ from typing import Any
 
 from hil.errors import HilError
 from hil.validate import ranged
+from hil.cli._files import declare_files
 
 NAME = "decode"
 MAX_GAP_ROWS = 10_000_000  # --csv-step rows one gap in the log may produce
@@ -319,3 +320,4 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--print", dest="print_frames", action="store_true",
                    help="with --csv: also print every frame (by default --csv prints only the summary)")
     p.set_defaults(func=run)
+    declare_files(p, inputs={"file": "LOG", "dbc": "--dbc", "profile": "--profile"}, outputs={"csv": "--csv"})

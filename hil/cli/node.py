@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from hil.errors import HilError
 from hil.validate import ranged
+from hil.cli._files import declare_files
 
 NAME = "node"
 HELP = "run one node as its own process (controller, inverters, vehicle, or sim-ecu = inverters + vehicle)"
@@ -57,3 +58,4 @@ def add_subparser(sub) -> None:
                    help="lockstep: give up when no SYNC arrives for this long (default 30 s; before the "
                         "first SYNC at least 180 s, the time `hil run --processes` gives the nodes to start)")
     p.set_defaults(func=cmd_node)
+    declare_files(p, inputs={"session": "--session"}, outputs={})

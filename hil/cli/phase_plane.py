@@ -20,6 +20,7 @@ from controller.params import DEFAULT, G, StabilityParams
 from hil.errors import HilError, write_json
 from sim_ecu import phase_plane as pp
 from hil.validate import flag, ranged
+from hil.cli._files import declare_files
 
 NAME = "phase-plane"
 HELP = "regenerate the yaw/roll phase-plane stability regions (Table 3, eq. 14, rhombus)"
@@ -61,6 +62,7 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--write-params", metavar="FILE",
                    help="write the fitted StabilityParams JSON (load with StabilityParams.from_json)")
     p.set_defaults(func=run)
+    declare_files(p, inputs={}, outputs={"plot": "--plot", "json": "--json", "write_params": "--write-params"})
 
 
 def _parse_mus(text: str) -> list[float]:

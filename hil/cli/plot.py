@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from hil.errors import HilError
 from hil.validate import image_path
+from hil.cli._files import declare_files
 
 NAME = "plot"
 HELP = "draw the Figure-14 panels of a recorded run from its log (simulated or bench)"
@@ -40,3 +41,4 @@ def add_subparser(sub) -> None:
                    help="image file (.png .pdf .svg ...; default: LOG with .png)")
     p.add_argument("--fd", action="store_true", help="a log of the CAN FD protocol (dbc/yric_hil_fd.dbc)")
     p.set_defaults(func=cmd_plot)
+    declare_files(p, inputs={"log": "LOG"}, outputs={"out": "-o"})

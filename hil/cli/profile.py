@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from hil.errors import HilError
+from hil.cli._files import same_file
 
 NAME = "profile"
 HELP = "inverter profiles: check one against its DBC, show its mapping, export its expanded DBC"
@@ -132,13 +133,17 @@ def cmd_keys(args) -> int:
 def cmd_export(args) -> int:
     from hil.profiles import get_port
 
+    out = _export_path(args)
     port = get_port(args.profile)
+    for what, path in (("the profile", port.profile.path), ("the profile's DBC", port.profile.dbc_path)):
+        if path is not None and same_file(out, path):
+            raise HilError(f"{out} is {what}: export-dbc would overwrite it (give another name)")
     try:
         text = port.profile.db.as_dbc_string()
     except Exception as exc:  # cantools cannot write everything it reads
         raise HilError(f"cannot write the expanded DBC: {type(exc).__name__}: {exc}") from None
     try:
-        with open(_export_path(args), "w") as f:
+        with open(out, "w") as f:
             f.write(text)
     except OSError as exc:
         raise HilError(f"cannot write {args.output}: {exc.strerror or exc}") from None

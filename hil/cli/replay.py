@@ -15,6 +15,7 @@ import time
 from hil.errors import HilError
 from hil.ports.yric import REPLAY_COMPARED as COMPARED  # message -> signals compared
 from hil.validate import ranged
+from hil.cli._files import declare_files
 
 NAME = "replay"
 HELP = "re-run the controller on a log's inputs and report differences, or play a log onto a bus"
@@ -308,3 +309,4 @@ def add_subparser(sub) -> None:
                       omitted="no playback: the controller is re-run offline on the log (-c CHANNEL alone: played "
                               "onto python-can's configured interface, on that channel)")
     p.set_defaults(func=cmd_replay)
+    declare_files(p, inputs={"log": "LOG", "stability_params": "--stability-params", "profile": "--profile"}, outputs={})

@@ -7,6 +7,7 @@ import math
 from hil.errors import HilError, write_json
 from hil.loop.options import _Given, add_run_arguments, config_from_args, default_tick  # noqa: F401 (their former place)
 from hil.validate import image_path, ranged
+from hil.cli._files import declare_files
 
 NAME = "run"
 HELP = "run the closed loop over CAN (default: double lane change, 80 km/h, mu 0.6, YRIC, lockstep)"
@@ -210,3 +211,4 @@ def add_subparser(sub) -> None:
                    help="lockstep: a node that does not acknowledge a step within S s ends the run")
     p.add_argument("--json", default=None, metavar="FILE", help="the metrics, timing, periods and counts as JSON (- for standard output)")
     p.set_defaults(func=cmd_run)
+    declare_files(p, inputs={"scenario": "--scenario", "stability_params": "--stability-params", "profile": "--profile"}, outputs={"log": "--log", "json": "--json", "plot": "--plot", "plot_estimation": "--plot-estimation"})

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from hil.errors import HilError
+from hil.cli._files import declare_files
 
 NAME = "sweep"
 HELP = "run a sweep spec (grids and seeded random samples of `hil run`) on Dask; results as Parquet"
@@ -94,6 +95,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="list the points and their keys; run nothing")
     _plot_options(p)
     p.set_defaults(func=cmd_sweep)
+    declare_files(p, inputs={"spec": "SPEC.toml"}, outputs={"output": "-o", "plot": "--plot"})
 
     q = sub.add_parser(PLOT_NAME, help=PLOT_HELP, description=PLOT_HELP)
     q.add_argument("results", metavar="RESULTS.parquet")
@@ -102,3 +104,4 @@ def add_subparser(sub) -> None:
     q.add_argument("-o", "--output", dest="plot", help=argparse.SUPPRESS)  # the former spelling, kept for one release
     _plot_options(q)
     q.set_defaults(func=cmd_sweep_plot)
+    declare_files(q, inputs={"results": "RESULTS.parquet"}, outputs={"plot": "--plot"})
