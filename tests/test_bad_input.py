@@ -204,6 +204,52 @@ def test_odd_hex_digits_are_a_garbled_line(tmp_path):
     assert "0x101" not in p.stdout  # the garbled frame is not decoded as 98 00 00 00
 
 
+_ASC_HEAD = ("date Fri Dec 25 06:37:58.427 2026\nbase hex  timestamps absolute\ninternal events logged\n"
+             "Begin Triggerblock Thu Jan 01 00:00:00.0 2026\n 0.000000 Start of measurement\n")
+
+
+@pytest.mark.parametrize("line, why", [
+    (" 0.002000 1  101             Rx   d 4 98 00 00 1", "is not one byte"),  # cut inside a byte
+    (" 0.002000 1  101             Rx   d 4 98 00", "2 data bytes where the DLC gives 4"),  # cut at a byte
+    (" 0.002000 1  101             Rx   d 4 98 00 00 00 11 22 33", "more data bytes than the DLC"),
+    (" 0.002000 1  1FFFFFFFFFFx    Rx   d 4 98 00 00 00", "wider than 29 bits"),
+    (" 0.002000 1  901             Rx   d 4 98 00 00 00", "wider than 11 bits"),
+    (" 0.002000 CANFD   1 Rx        101     1 0 4  4 98 00 0", "3 data bytes where the DLC gives 4"),
+    (" 0.002000 CANFD   1 Rx        101     1 0 4  4 98 00 0 00    0 0 3000 0 0 0 0 0", "is not one byte"),
+])
+def test_garbled_asc_frame_lines_are_counted_not_decoded(tmp_path, line, why):
+    """python-can's ASC reader makes a frame of each of these (the cut byte `1` read as 01, the
+    extra bytes dropped, a 41-bit identifier kept): counted as garbled instead, as the candump
+    reader counts its own, and the good frame after it still read."""
+    good = " 0.004000 1  102             Rx   d 4 26 00 00 00"
+    (tmp_path / "bad.asc").write_text(_ASC_HEAD + line + "\n" + good + "\n")
+    p = hil("decode", "bad.asc", cwd=tmp_path)
+    assert p.returncode == 1 and "internal error" not in p.stderr, p.stderr
+    assert "line 6" in p.stdout and why in p.stdout, p.stdout
+    assert "1 garbled line" in p.stderr and "1 frames read" in p.stderr, p.stderr
+
+
+def test_asc_lines_python_can_writes_are_read_whole(tmp_path):
+    """The check does not reject what an ASC writer writes: classic and CAN FD runs, a CANoe-style
+    trailer (Length = ..., BitCount = ...), remote and error frames, `base dec`."""
+    assert hil("run", "--duration", "0.05", "--log", "c.asc", cwd=tmp_path).returncode == 0
+    assert hil("run", "--duration", "0.05", "--fd", "--log", "f.asc", cwd=tmp_path).returncode == 0
+    for name, extra in (("c.asc", []), ("f.asc", ["--fd"])):
+        p = hil("decode", "-q", name, *extra, cwd=tmp_path)
+        assert p.returncode == 0 and "garbled" not in p.stderr and "problems" not in p.stdout, (name, p.stderr)
+    lines = [" 0.002000 1  102             Rx   d 4 26 00 00 00  Length = 228000 BitCount = 118 ID = 258",
+             " 0.003000 1  103             Rx   r",
+             " 0.003500 1  ErrorFrame",
+             " 0.004000 1  104x            Rx   d 2 01 02"]
+    (tmp_path / "v.asc").write_text(_ASC_HEAD + "\n".join(lines) + "\n")
+    p = hil("decode", "v.asc", cwd=tmp_path)
+    assert "garbled" not in p.stderr and "bad lines" not in p.stdout, (p.stdout, p.stderr)
+    dec = _ASC_HEAD.replace("base hex", "base dec") + " 0.002000 1  258             Rx   d 4 38 0 0 255\n"
+    (tmp_path / "d.asc").write_text(dec)
+    p = hil("decode", "d.asc", cwd=tmp_path)
+    assert "garbled" not in p.stderr and "bad lines" not in p.stdout, (p.stdout, p.stderr)
+
+
 # -- a run that stops early says how far it got --------------------------------------------------------------
 def test_early_stop_reports_the_time_reached(monkeypatch):
     """The vehicle node stops acknowledging at step 150 (0.3 s): the lockstep master gives up

@@ -139,7 +139,74 @@ def _candump_line(line: str) -> str | None:
     return None
 
 
-_REJECT = {".log": _candump_line}
+class _AscLines:
+    """Why an ASC frame line is garbled where python-can's reader would still make a frame of it,
+    or None: a data byte that is not two hex digits (`4C 00 00 1`, a line cut short, would give
+    01), fewer data bytes than the DLC gives, more bytes than that before the line's trailer
+    (python-can drops them), or an identifier wider than its format (29 bits extended, 11
+    standard). The lines are split as python-can splits them (classic `TIME CH ID DIR d DLC
+    DATA...`, CAN FD `TIME CANFD CH DIR ID [NAME] BRS ESI DLC LEN DATA...`). Sees every line, so it
+    follows the header's `base hex|dec` (decimal bytes: 1-3 digits, 0-255)."""
+
+    _BASE = re.compile(r"^\s*base\s+(hex|dec)\b", re.IGNORECASE)
+
+    def __init__(self) -> None:
+        self.base = 16
+
+    def __call__(self, line: str) -> str | None:
+        if (m := self._BASE.match(line)) is not None:
+            self.base = 10 if m.group(1).lower() == "dec" else 16
+            return None
+        tok = line.split()
+        if len(tok) < 5 or "errorframe" in line.lower():
+            return None
+        try:
+            float(tok[0])
+        except ValueError:
+            return None
+        if tok[1].upper() == "CANFD":
+            if len(tok) < 9 or tok[3] not in ("Rx", "Tx"):
+                return None
+            rest = tok[5:] if tok[5].isdigit() else tok[6:]  # BRS first, or a frame name before it
+            if len(rest) < 4 or not rest[3].isdigit():
+                return None
+            where, ident, n, data = "CAN FD", tok[4], int(rest[3]), rest[4:]
+            trailer_ok = True  # python-can's and CANoe's trailers are decimal counts after the data
+        elif tok[1].isdigit() and tok[3] in ("Rx", "Tx") and tok[4].lower() == "d" and len(tok) >= 6:
+            try:
+                n = min(8, _DLC_LEN[int(tok[5], self.base)])
+            except (ValueError, IndexError):
+                return None  # python-can refuses it itself (a bad line, counted)
+            where, ident, data = "classic", tok[2], tok[6:]
+            trailer_ok = False
+        else:
+            return None
+        ext = ident[-1:].lower() == "x"
+        try:
+            fid = int(ident[:-1] if ext else ident, self.base)
+        except ValueError:
+            return None
+        if fid > (0x1FFFFFFF if ext else 0x7FF):
+            return f"{where} identifier {ident} wider than {29 if ext else 11} bits: {line.strip()!r}"
+        if len(data) < n:
+            return f"{len(data)} data bytes where the DLC gives {n} (a line cut short?): {line.strip()!r}"
+        for b in data[:n]:
+            if not self._byte(b):
+                return f"data byte {b!r} is not one byte in base {self.base}: {line.strip()!r}"
+        if not trailer_ok and len(data) > n and self._byte(data[n]):
+            return f"more data bytes than the DLC gives ({n}): {line.strip()!r}"
+        return None
+
+    def _byte(self, b: str) -> bool:
+        if self.base == 16:
+            return len(b) == 2 and all(c in "0123456789abcdefABCDEF" for c in b)
+        return b.isdigit() and len(b) <= 3 and int(b) <= 255
+
+
+_DLC_LEN = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+# format -> a factory of the line check (a fresh one per file: the ASC check follows its header)
+_REJECT = {".log": lambda: _candump_line, ".asc": _AscLines}
 
 
 class _Lines:
@@ -449,7 +516,8 @@ def _read_text(p: Path, reader_cls, fmt: str, gz: bool, stats: LogReadStats) -> 
 
 
 def _read_lines(fh, reader_cls, fmt: str, stats: LogReadStats, where: str) -> Iterator[can.Message]:
-    lines = _Lines(fh, _REJECT.get(fmt), stats)
+    reject = _REJECT.get(fmt)
+    lines = _Lines(fh, reject() if reject is not None else None, stats)
     ignorable = _IGNORABLE[fmt]
 
     def gen() -> Iterator[can.Message]:
