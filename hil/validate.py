@@ -189,6 +189,7 @@ RANGES = {
     "record_s": Num(0.0, 7 * 86400.0, "s", lo_open=True),  # hil log / monitor: at most a week
     "csv_step_s": Num(1e-6, 3600.0, "s"),
     "replay_speed": Num(0.0, 1000.0, "x real time", lo_open=True),
+    "replay_pause_s": Num(0.0, 3600.0, "s", lo_open=True),
     "tolerance": Num(0.0, None),
     "count": Num(0, None, integer=True),
     "bitrate": Num(1, 20_000_000, "bit/s", integer=True),

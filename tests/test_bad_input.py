@@ -271,3 +271,20 @@ def test_early_stop_reports_the_time_reached(monkeypatch):
     text = format_metrics(res)
     assert "stopped early: simulated 0.300 s of the planned 1.00 s" in text
     assert "simulated 0.30 s in" in text
+
+
+def test_replay_onto_a_bus_shortens_long_gaps(tmp_path):
+    """A log with a 20-hour gap and a timestamp of 1e300: played onto a bus in about the two
+    shortened pauses (not 20 hours, not an OverflowError), said on standard error."""
+    (tmp_path / "gap.log").write_text(
+        "(1767225600.000000) vcan0 010#0000000000000000\n(1767299600.000000) vcan0 010#0100000000000000\n"
+        "(1767299600.200000) vcan0 010#0200000000000000\n(1e300) vcan0 010#0300000000000000\n")
+    p = hil("replay", "gap.log", "--bus", "virtual", "--max-pause", "0.3", cwd=tmp_path, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert "replayed 4 frames" in p.stdout
+    assert "2 gap(s) in gap.log longer than 0.3 s (after --rate) shortened to 0.3 s" in p.stderr
+
+
+def test_perf_refuses_a_step_count_that_would_only_fill_memory():
+    p = hil("perf", "--controller-only", "--steps", "99999999999999")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--steps must be from 100 to 1,000,000" in p.stderr

@@ -10,6 +10,7 @@ torque per wheel, control mode, target yaw moment). A lockstep log of our own gi
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 from hil.errors import HilError
@@ -213,7 +214,12 @@ def _differences(logged: dict, ours: dict, codec, compared, tolerance: float, ma
     return diffs, report
 
 
-def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict | None = None) -> tuple[int, bool]:
+def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict | None = None,
+                    max_pause: float = 1.0) -> tuple[int, bool]:
+    """Send the log's frames at their recorded spacing divided by `speed`. A wait longer than
+    `max_pause` seconds (a log stitched from two sessions, a timestamp gone wrong) is shortened to
+    it, and said on standard error, so that a replay never sleeps for hours on one gap; a
+    timestamp that goes backwards sends at once."""
     import can
 
     from hil.buses.bus import open_bus
@@ -221,19 +227,26 @@ def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict 
 
     bus = open_bus(spec, bitrate, **(bus_opts or {}))
     stats = LogReadStats()
-    n = 0
+    n = shortened = 0
+    cut = 0.0  # wall seconds taken out of the timeline by shortened gaps
     try:
-        t0 = None
+        t0 = last = None
         wall0 = time.perf_counter()
         for msg in read_log(path, stats):
             if msg.is_error_frame:
                 continue
+            ts = msg.timestamp
             if t0 is None:
-                t0 = msg.timestamp
-            due = wall0 + (msg.timestamp - t0) / speed
-            wait = due - time.perf_counter()
-            if wait > 0:
-                time.sleep(wait)
+                t0 = last = ts
+            if math.isfinite(ts) and math.isfinite(last) and (ts - last) / speed > max_pause:
+                cut += (ts - last) / speed - max_pause
+                shortened += 1
+            if math.isfinite(ts):
+                last = ts
+                due = wall0 + (ts - t0) / speed - cut
+                wait = due - time.perf_counter()
+                if wait > 0:
+                    time.sleep(min(wait, max_pause))
             out = type(msg)(arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                             is_remote_frame=msg.is_remote_frame, dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
                             bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
@@ -246,6 +259,9 @@ def replay_onto_bus(path: str, spec: str, bitrate, speed: float, bus_opts: dict 
             n += 1
     finally:
         bus.shutdown()
+    if shortened:
+        print(f"hil: note: {shortened} gap(s) in {path} longer than {max_pause:g} s (after --rate) shortened to "
+              f"{max_pause:g} s (--max-pause)", file=sys.stderr)
     return n, report_problems(path, stats)  # (frames sent, the log was partial)
 
 
@@ -258,12 +274,12 @@ def cmd_replay(args) -> int:
 
         check_bus_options(args.bus, opts)
         n, partial = replay_onto_bus(args.log, args.bus, args.bitrate, args.rate,
-                                     merge_bus_options(opts, fd_bus_options(args), "--fd"))
+                                     merge_bus_options(opts, fd_bus_options(args), "--fd"), args.max_pause)
         where = args.bus or f"python-can's configured interface, channel {opts['channel']}"
         print(f"replayed {n} frames onto {where}" + (" (the log is partial)" if partial else ""))
         return 1 if partial else 0
     for given, what in ((opts, "--bus-kwargs"), (args.bitrate, "-b/--bitrate"), (args.data_bitrate, "--data-bitrate"),
-                        (args.rate != 1.0, "--rate")):
+                        (args.rate != 1.0, "--rate"), (args.max_pause != 1.0, "--max-pause")):
         if given:
             raise HilError(f"{what} is for playback onto a bus: give --bus SPEC (or -i/-c); without one the "
                            "controller is re-run offline")
@@ -304,6 +320,9 @@ def add_subparser(sub) -> None:
                    help="print at most N differences (default 50; all are counted)")
     p.add_argument("--rate", type=ranged("replay_speed"), default=1.0, metavar="FACTOR",
                    help="with --bus: playback rate, 1 = as recorded, 2 = twice as fast (--speed is km/h in the other commands)")
+    p.add_argument("--max-pause", type=ranged("replay_pause_s"), default=1.0, metavar="S",
+                   help="with --bus: the longest wait between two frames; a longer gap in the log is shortened "
+                        "to it and said (default 1 s)")
     add_bus_arguments(p, fd_help="a log of the CAN FD protocol (profile yric-fd); with --bus, the bus opened with "
                                  "python-can's fd=True",
                       omitted="no playback: the controller is re-run offline on the log (-c CHANNEL alone: played "
