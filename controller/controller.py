@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -79,6 +79,12 @@ PRESETS = {
 # Settings the period plan owns (`controller.timing.resolve_periods`): not options.
 _PLAN_FIELDS = ("kind", "period", "mpc_dt", "np", "nc", "solver", "delay_compensation", "sensor_delay",
                 "command_delay", "status_hold")
+
+
+# Largest cost weight a config takes: 1e12 is ten orders above every weight of the paper and of
+# our variants, and keeps the QP's Hessian (weights x (180/pi)^2 x the prediction's squares)
+# finite, where 1e300 made OSQP's set-up fail in the middle of a run.
+MAX_WEIGHT = 1e12
 
 
 def parse_controller_options(options) -> dict:
@@ -290,6 +296,14 @@ class ControllerConfig:
             bad(f"w_fx_move_time must be a positive number of seconds or None, not {self.w_fx_move_time!r}")
         if self.fx_rate_max is not None and not (math.isfinite(self.fx_rate_max) and self.fx_rate_max > 0):
             bad(f"fx_rate_max must be a positive number or None, not {self.fx_rate_max!r}")
+        for f in fields(self):  # every number finite: a NaN passes no range test above and fails none
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                bad(f"{f.name} must be a finite number, not {value!r}")
+        for name in ("w_beta", "w_yaw_rate", "w_fx", "w_fx_null", "ltr_slack_weight", "ltr_slack_linear",
+                     "ltr_weight_scale"):
+            if abs(getattr(self, name)) > MAX_WEIGHT:  # the QP's matrices must stay finite for OSQP
+                bad(f"{name} must be at most {MAX_WEIGHT:g}, not {getattr(self, name)!r}")
 
     @property
     def hold(self) -> int:

@@ -616,6 +616,9 @@ def scenario_data(data: dict, where: str) -> dict:
             raise InputError(f"{where}: field lanes[{i}].x_end: must be >= x_start")
     if d.get("path") and len(d["path"]) < 2:
         raise InputError(f"{where}: field path: a path needs at least two points")
+    for i, (a, b) in enumerate(zip(d.get("path", ()), d.get("path", ())[1:])):
+        if list(a) == list(b):  # a segment of no length has no direction for the driver to follow
+            raise InputError(f"{where}: field path[{i + 1}]: the same point as path[{i}] (each segment needs a length)")
     return d
 
 

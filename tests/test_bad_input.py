@@ -288,3 +288,49 @@ def test_replay_onto_a_bus_shortens_long_gaps(tmp_path):
 def test_perf_refuses_a_step_count_that_would_only_fill_memory():
     p = hil("perf", "--controller-only", "--steps", "99999999999999")
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--steps must be from 100 to 1,000,000" in p.stderr
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["run", "--duration", "0.1", "--sensor-seed", "-1"], "--sensor-seed: must be an integer >= 0"),
+    (["run", "--duration", "0.1", "--controller-option", "w_beta=1e300"], "w_beta must be at most 1e+12"),
+    (["run", "--duration", "0.1", "--controller-option", "ltr_weight_center=nan"], "ltr_weight_center must be a finite"),
+    (["run", "--duration", "0.1", "--controller-option", "w_fx_null=nan"], "w_fx_null must be a finite"),
+    (["run", "--duration", "0.1", "--json", "/nonexistent-dir/x.json"], "no directory /nonexistent-dir"),
+    (["run", "--duration", "0.1", "--plot-estimation", "/nonexistent-dir/e.png"], "no directory /nonexistent-dir"),
+    (["compare", "--scenario", "dlc", "--cases", "1", "--markdown", "/nonexistent-dir/t.md"], "no directory"),
+])
+def test_bad_values_and_unwritable_outputs_fail_before_the_run(tmp_path, argv, words):
+    """Refused in one line before anything runs: no internal error at the solver's set-up or at
+    the end of the run, and no empty log left behind."""
+    p = hil(*argv, "--log", "left.log", cwd=tmp_path) if argv[0] == "run" else hil(*argv, cwd=tmp_path)
+    assert p.returncode == 2 and "internal error" not in p.stderr, p.stderr
+    assert p.stderr.count("\n") == 1 and words in p.stderr, p.stderr
+    assert not (tmp_path / "left.log").exists()
+
+
+def test_a_scenario_path_with_a_repeated_point_is_refused(tmp_path):
+    (tmp_path / "s.json").write_text('{"name": "zp", "speed_kmh": 60, "mu": 0.8, "duration": 2, '
+                                     '"path": [[0, 0], [10, 0], [10, 0], [20, 0]]}')
+    p = hil("run", "--scenario", "s.json", "--log", "left.log", cwd=tmp_path)
+    assert p.returncode == 2 and "field path[2]: the same point as path[1]" in p.stderr, p.stderr
+    assert not (tmp_path / "left.log").exists()
+
+
+def test_a_closed_or_full_standard_output_is_one_line(tmp_path):
+    """`hil decode LOG >&-` and `> /dev/full`: a one-line error, not an internal error."""
+    assert hil("run", "--duration", "0.05", "--log", "x.log", cwd=tmp_path).returncode == 0
+    closed = subprocess.run([sys.executable, "-m", "hil", "decode", "-q", "x.log"], cwd=tmp_path, capture_output=False,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=120,
+                            preexec_fn=lambda: os.close(1))
+    assert closed.returncode == 2 and "standard output is closed" in closed.stderr, closed.stderr
+    if Path("/dev/full").exists():
+        with open("/dev/full", "w") as full:
+            p = subprocess.run([sys.executable, "-m", "hil", "decode", "x.log"], cwd=tmp_path, stdout=full,
+                               stderr=subprocess.PIPE, text=True, timeout=120)
+        assert p.returncode == 1 and p.stderr.strip() == "hil: error: No space left on device", p.stderr
+
+
+def test_a_session_that_is_not_text_is_one_line(tmp_path):
+    (tmp_path / "bad.session").write_bytes(b"\xff\xfe\x00garbage")
+    p = hil("node", "controller", "--bus", "virtual", "--session", "bad.session", cwd=tmp_path)
+    assert p.returncode == 2 and "not UTF-8 text" in p.stderr and "internal error" not in p.stderr, p.stderr

@@ -182,8 +182,9 @@ def test_results_that_are_not_ours_are_refused(tmp_path, capsys):
     pq.write_table(pa.table({"a": [1]}), str(nokey))
     _one_line_error(capsys, main(["sweep", str(spec), "-o", str(nokey), "--resume"]), "no 'key' column")
     (tmp_path / "file").write_text("x")
+    # (refused before the sweep runs, by the command line's check of its outputs)
     _one_line_error(capsys, main(["sweep", str(spec), "-o", str(tmp_path / "file" / "r.parquet")]),
-                    "cannot write results")
+                    "file is not a directory")
 
 
 # -- the commissioning record: a regular file only --------------------------------------------------

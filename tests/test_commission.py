@@ -307,6 +307,14 @@ def test_an_unwritable_record_place_is_refused_before_any_torque(tmp_path, capsy
     out, err = capsys.readouterr()
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a writable directory" in err, err
     assert "N*m for" not in out and "PASS" not in out
+    # a place that passes the access test but where no directory can be made (as root, /proc):
+    # refused before the steps too, where it failed after them and the record was lost
+    if Path("/proc/self").is_dir():
+        code = main(["bench", "commission", "--profile", "yric", "--bus", f"virtual:c-{uuid.uuid4().hex[:8]}",
+                     "--arm", "--dry-run", "--log", "", "--state-dir", "/proc/no-such-dir"])
+        out, err = capsys.readouterr()
+        assert code == 2 and len(err.strip().splitlines()) == 1 and "cannot make /proc/no-such-dir" in err, err
+        assert "N*m for" not in out and "PASS" not in out
 
 
 # -- the refusals (exit 2, one line) and their overrides -------------------------------------------

@@ -455,7 +455,12 @@ class Commission(Bench):
                 if not d.is_dir() or not os.access(d, os.W_OK):
                     raise HilError(f"cannot write the commissioning record {path}: {d} is not a writable "
                                    "directory (--state-dir)")
-                return
+                break
+        try:  # made now, not after the steps: a place such as /proc/x passes the test above as root
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise HilError(f"cannot write the commissioning record {path}: cannot make {path.parent}: "
+                           f"{exc.strerror or exc} (--state-dir)") from None
 
     def __init__(self, cfg: CommissionConfig) -> None:
         cfg.controller = "off"  # the torque steps replace the controller

@@ -61,6 +61,10 @@ def _complete(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if sys.stdout is None or sys.stderr is None:  # started with >&- (Python then has no stream)
+        if sys.stderr is not None:
+            print("hil: error: standard output is closed (redirect it to a file or /dev/null)", file=sys.stderr)
+        return 2
     parser = build_parser()
     _complete(parser)
     try:
@@ -96,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    except OSError as exc:  # the system refused (a full disk, standard output on /dev/full, ...): not a bug
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"hil: error: {escape(exc.strerror or exc, 500)}{where}", file=sys.stderr)
+        return 1
     except Exception as exc:  # a bug: one line, the traceback only on request
         if os.environ.get("HIL_DEBUG"):
             raise

@@ -170,4 +170,4 @@ def _add_commission(sub) -> None:
     _safety_arguments(p, "commission")
     add_realtime_arguments(p, "the commissioning loop")
     p.set_defaults(func=cmd_commission)
-    declare_files(p, inputs={"profile": "--profile", "sim_profile": "--sim-profile"}, outputs={})
+    declare_files(p, inputs={"profile": "--profile", "sim_profile": "--sim-profile"})

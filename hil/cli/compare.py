@@ -270,4 +270,4 @@ def add_subparser(sub) -> None:
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--markdown", default=None, metavar="FILE")
     p.set_defaults(func=cmd_compare)
-    declare_files(p, inputs={"scenario": "--scenario"}, outputs={"output": "-o", "json": "--json", "markdown": "--markdown"})
+    declare_files(p, inputs={"scenario": "--scenario"}, outputs={"json": "--json", "markdown": "--markdown"}, made={"output": "-o"})

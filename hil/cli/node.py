@@ -21,9 +21,17 @@ def cmd_node(args) -> int:
         import sys
 
         try:
-            text = sys.stdin.read() if args.session == "-" else open(args.session).read()
+            if args.session == "-":
+                if sys.stdin is None:
+                    raise HilError("--session -: standard input is closed")
+                text = sys.stdin.read()
+            else:
+                with open(args.session, encoding="utf-8") as f:
+                    text = f.read()
         except OSError as exc:
             raise HilError(f"cannot read the session {args.session}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise HilError(f"cannot read the session {args.session}: not UTF-8 text (a session is JSON)") from None
         session = Session.from_json(text)
     else:
         session = resolve(config_from_args(args), controller=args.role == "controller")

@@ -62,7 +62,7 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--write-params", metavar="FILE",
                    help="write the fitted StabilityParams JSON (load with StabilityParams.from_json)")
     p.set_defaults(func=run)
-    declare_files(p, inputs={}, outputs={"plot": "--plot", "json": "--json", "write_params": "--write-params"})
+    declare_files(p, inputs={}, outputs={"json": "--json", "write_params": "--write-params"}, dirs={"plot": "--plot"})
 
 
 def _parse_mus(text: str) -> list[float]:

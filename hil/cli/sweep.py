@@ -95,7 +95,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="list the points and their keys; run nothing")
     _plot_options(p)
     p.set_defaults(func=cmd_sweep)
-    declare_files(p, inputs={"spec": "SPEC.toml"}, outputs={"output": "-o", "plot": "--plot"})
+    declare_files(p, inputs={"spec": "SPEC.toml"}, made={"output": "-o"}, dirs={"plot": "--plot"})
 
     q = sub.add_parser(PLOT_NAME, help=PLOT_HELP, description=PLOT_HELP)
     q.add_argument("results", metavar="RESULTS.parquet")
@@ -104,4 +104,4 @@ def add_subparser(sub) -> None:
     q.add_argument("-o", "--output", dest="plot", help=argparse.SUPPRESS)  # the former spelling, kept for one release
     _plot_options(q)
     q.set_defaults(func=cmd_sweep_plot)
-    declare_files(q, inputs={"results": "RESULTS.parquet"}, outputs={"plot": "--plot"})
+    declare_files(q, inputs={"results": "RESULTS.parquet"}, dirs={"plot": "--plot"})

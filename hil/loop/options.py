@@ -105,7 +105,7 @@ def add_run_arguments(p) -> None:
                    help="the vehicle ECU's sensor frames: production (modelled sensors: ASM330LHH IMU, tone-ring "
                         "wheel speeds, steering-angle sensor) or ideal (exact); default ideal with --state truth, "
                         "production with --state estimated")
-    p.add_argument("--sensor-seed", type=int, default=0, metavar="N",
+    p.add_argument("--sensor-seed", type=ranged("count"), default=0, metavar="N",
                    help="seed of the sensor noise and offsets (the same seed, the same log; default 0)")
     p.add_argument("--imu-bias", type=_imu_bias, default=(0.0, 0.0, 0.0, 0.0), metavar="YAW,ROLL,AX,AY",
                    help="extra IMU offsets on top of the drawn ones: yaw and roll rate in deg/s, ax and ay in m/s^2")

@@ -100,6 +100,11 @@ class ResultStore:
         except OSError as exc:  # a parent is a regular file, no permission, ...
             raise HilError(f"cannot write results {self.path}: {exc.strerror or exc} "
                            f"({self.path.parent} is not a directory we can create)") from None
+        try:  # the parts directory now, not at the first flush after the first runs
+            self.parts.mkdir(exist_ok=True)
+        except OSError as exc:  # /proc, a read-only or full file system, ...
+            raise HilError(f"cannot write results {self.path}: cannot make {self.parts.name}: "
+                           f"{exc.strerror or exc}") from None
         if self.path.exists() and not self.path.is_file():
             raise HilError(f"cannot write results {self.path}: not a regular file")
         self.n_part = max((int(f.name[5:-8]) for f in self._part_files()), default=0)
