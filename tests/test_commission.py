@@ -318,6 +318,11 @@ def test_an_unwritable_record_place_is_refused_before_any_torque(tmp_path, capsy
 
 
 # -- the refusals (exit 2, one line) and their overrides -------------------------------------------
+# These armed runs go onto a virtual bus with no device on it: they end at the end of the scenario,
+# and exit 1 because no device answered (a run shorter than the feedback watch's grace once exited 0).
+SILENT = "the device(s) did not answer"
+
+
 def _cli(capsys, *args) -> tuple[int, str, str]:
     code = main(list(args))
     cap = capsys.readouterr()
@@ -336,7 +341,7 @@ def test_bench_arm_refuses_an_uncommissioned_profile(capsys, monkeypatch):
     assert code == 2 and len(err.splitlines()) == 1
     assert "has not passed commissioning on " + bus_key(bus) in err and "--skip-commission" in err
     code, out, err = _cli(capsys, *_bench_args("yric", bus, "--skip-commission"))
-    assert code == 0 and "end of the scenario" in out, err
+    assert code == 1 and "end of the scenario" in out and SILENT in out, err  # no device on this bus
 
 
 def test_a_dry_run_pass_does_not_count_and_a_real_pass_does(capsys, tmp_path):
@@ -351,7 +356,7 @@ def test_a_dry_run_pass_does_not_count_and_a_real_pass_does(capsys, tmp_path):
     assert code == 2 and "only a dry run" in err
     _real_pass("yric", bus)
     code, out, err = _cli(capsys, *_bench_args("yric", bus))
-    assert code == 0 and "end of the scenario" in out, err
+    assert code == 1 and "end of the scenario" in out and SILENT in out, err  # no device on this bus
     assert "commissioned on " + bus_key(bus) in out and "direction NOT observed" in out  # the record has no witness
     # another bus, another bit rate or an edited profile: not commissioned
     code, _, err = _cli(capsys, *_bench_args("yric", bus + "-other"))
@@ -378,7 +383,7 @@ def test_bench_arm_refuses_a_device_without_an_active_watchdog(capsys, tmp_path)
         code, _, err = _cli(capsys, *_bench_args(prof, bus, "--skip-commission"))
         assert code == 2 and len(err.splitlines()) == 1 and says in err, err
         code, out, err = _cli(capsys, *_bench_args(prof, bus, "--skip-commission", "--accept-no-device-watchdog"))
-        assert code == 0 and "end of the scenario" in out, err
+        assert code == 1 and "end of the scenario" in out and SILENT in out, err  # no device on this bus
 
 
 def test_bench_arm_refuses_raised_limits_without_a_terminal(capsys, monkeypatch):
@@ -387,7 +392,7 @@ def test_bench_arm_refuses_raised_limits_without_a_terminal(capsys, monkeypatch)
     code, _, err = _cli(capsys, *_bench_args("yric", bus, "--skip-commission", "--max-torque", "300"))
     assert code == 2 and len(err.splitlines()) == 1 and "give --yes" in err
     code, out, err = _cli(capsys, *_bench_args("yric", bus, "--skip-commission", "--max-torque", "300", "--yes"))
-    assert code == 0 and "torque limit 300 N*m" in out, err
+    assert code == 1 and "torque limit 300 N*m" in out and SILENT in out, err
 
 
 def test_a_dry_run_says_what_a_real_arm_would_refuse_and_goes_on(capsys, tmp_path):

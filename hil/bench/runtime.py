@@ -118,6 +118,9 @@ class BenchResult:
     lateness: list = field(default_factory=list)  # s, each wake-up's lateness (benchmarks/rt_loop.py)
     work: list = field(default_factory=list)  # s, each served tick's work, wake-up to done
     saturated: dict = field(default_factory=dict)  # "MESSAGE.Signal" -> frames limited to the DBC range
+    # the devices' feedback messages not received once in the run: a run too short for the
+    # feedback watch (its grace) to trip still does not end as a success with a silent device
+    silent: tuple = ()
 
     @property
     def shutdown_incomplete(self) -> bool:
@@ -127,8 +130,15 @@ class BenchResult:
 
     @property
     def exit_code(self) -> int:
-        """1 after a fault or a shutdown that did not complete, even at a normal end; else 0."""
-        return 1 if self.fault or self.shutdown_incomplete else 0
+        """1 after a fault, a shutdown that did not complete, or a run in which a device never
+        answered, even at a normal end; else 0."""
+        return 1 if self.fault or self.shutdown_incomplete or self.silent else 0
+
+
+def _silent(names, receiver) -> tuple:
+    """The feedback messages of which the controller's receiver got no frame at all (good or bad)."""
+    seen = receiver.stats.messages
+    return tuple(n for n in names if n not in seen or seen[n].received == 0)
 
 
 def _saturated(nodes) -> dict[str, int]:
@@ -591,7 +601,8 @@ class Bench:
                           signal_t=(stop.at - t0) if stop.at is not None else None,
                           realtime=rt, gc=driver.gc.summary() if policy.enabled else None,
                           lateness=list(driver.stats.lateness), work=list(driver.work),
-                          saturated=_saturated([ctrl, *others, *(sims.nodes if sims is not None else ())]))
+                          saturated=_saturated([ctrl, *others, *(sims.nodes if sims is not None else ())]),
+                          silent=_silent(self.port.feedback_messages, ctrl.inverters.receiver))
         self._summary(res, stop)
         return res
 
@@ -726,6 +737,9 @@ class Bench:
                   + (", ".join(f"{k} {v}" for k, v in res.saturated.items()) or "none"))
         if res.gc:
             self._say(f"{self.tag}: {res.gc}")
+        if res.silent:
+            self._say(f"{self.tag}: no frame of {', '.join(res.silent)} in the whole run: the device(s) did not "
+                      "answer (check the wiring, the bitrate and the node IDs); exit 1")
 
 
 RAISE_TORQUE_FRACTION = 0.25  # a torque limit above this fraction of the peak needs intent
