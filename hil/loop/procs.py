@@ -10,7 +10,9 @@ In lockstep a node that sees no SYNC for `idle_timeout` seconds assumes the mast
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import sys
 import time
@@ -75,6 +77,42 @@ def serve_nodes(nodes, lockstep: bool, tick: float, duration: float | None, idle
         print(f"hil node: error: {error}", file=sys.stderr)
         return 1
     return 0
+
+
+@contextlib.contextmanager
+def one_cpu(hold: bool):
+    """Hold the calling thread, and the node processes it starts (they inherit it), on one CPU
+    while a `--processes` lockstep run is served on a kernel CAN interface; the CPUs given back at
+    the end. None is yielded where nothing was changed (not asked, one CPU only, refused).
+
+    Why: a frame sent on vcan is handed to the interface's sockets one after the other. A node
+    process on another CPU that gets SYNC(k) first can step and send its frames while the other
+    sockets are still being given SYNC(k); a node whose socket is further down that list then
+    reads a step-k frame before SYNC(k), and steps on it one step early (the `--processes`
+    comparison failed so in the CI's VM under load). Measured in the vcan VM with
+    `benchmarks/vcan_race.py`: 397 of 80,000 answers read before their SYNC with the sender and
+    the answering node on two CPUs, 0 of 80,000 on one CPU, where the handing out of a frame
+    always ends before another process runs. A real bus orders frames on its wire."""
+    if not hold or not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    try:
+        before = os.sched_getaffinity(0)
+        if len(before) <= 1:
+            yield None
+            return
+        cpu = min(before)
+        os.sched_setaffinity(0, {cpu})
+    except OSError:  # a container that refuses it: as before
+        yield None
+        return
+    try:
+        yield cpu
+    finally:
+        try:
+            os.sched_setaffinity(0, before)
+        except OSError:
+            pass
 
 
 def node_argv(role: str, session_file: str) -> list[str]:

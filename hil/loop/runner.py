@@ -249,17 +249,22 @@ def run(cfg: RunConfig | Session) -> RunResult:
 
     Its steps: resolve the configuration (a `Session`, unless given one), build the rig, drive
     it (one driver per mode, chosen once), finish (stop the nodes, close the log, the result)."""
+    from hil.loop.procs import one_cpu
+
     session = cfg if isinstance(cfg, Session) else resolve(cfg)
-    rig = build_run(session)
-    drive = _drive_lockstep if rig.lockstep else _drive_processes if rig.procs else _drive_realtime
-    error = None
-    rig.wall0 = time.perf_counter()
-    try:
-        drive(rig)
-    except LockstepError as exc:
-        error = str(exc)
-    finally:
-        summaries, error = _stop(rig, error)
+    c = session.config
+    # node processes in lockstep on a kernel CAN interface: all on one CPU (`one_cpu` says why)
+    with one_cpu(c.processes and c.mode == "lockstep" and parse_bus_spec(c.bus)[0] == "socketcan"):
+        rig = build_run(session)
+        drive = _drive_lockstep if rig.lockstep else _drive_processes if rig.procs else _drive_realtime
+        error = None
+        rig.wall0 = time.perf_counter()
+        try:
+            drive(rig)
+        except LockstepError as exc:
+            error = str(exc)
+        finally:
+            summaries, error = _stop(rig, error)
     return _result(rig, summaries, error)
 
 
