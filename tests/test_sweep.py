@@ -283,6 +283,12 @@ def test_cli_sweep_and_maps(tmp_path, capsys):
     assert "--resume" in capsys.readouterr().err
     assert main(["sweep-plot", str(out), "-o", str(tmp_path / "m2"), "--map-axes", "speed_kmh,nope"]) == 2
     assert main(["sweep-plot", str(out), "--plot", str(tmp_path / "m2"), "--map-axes", "speed_kmh,vehicle.m"]) == 0
+    capsys.readouterr()
+    # a column that is not numbers, or one column twice: one line, exit 2 (a ValueError before)
+    for axes, says in (("controller,mu", "'controller' of"), ("mu,mu", "two different columns")):
+        assert main(["sweep-plot", str(out), "--plot", str(tmp_path / "m3"), "--map-axes", axes]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and says in err and "internal error" not in err, err
 
 
 def test_the_map_cells_hold_the_worst_run(tmp_path):

@@ -113,7 +113,8 @@ def run(args) -> int:
             out.close()
     _summary(args.file, n, rx, stats, special)
     if interrupted:
-        print("hil: interrupted", file=sys.stderr)
+        part = f": {args.csv} holds only the {n} frames read before it (partial)" if args.csv else ""
+        print(f"hil: interrupted{part}", file=sys.stderr)
         return 130
     if args.csv:
         print(f"# csv: {args.csv} ({len(columns)} signal columns" + (f", one row per {args.csv_step:g} s"

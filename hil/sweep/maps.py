@@ -109,6 +109,12 @@ def _map_axes(table: dict, meta: dict | None, n: int, cand: list[str], axes, res
         for a in axes:
             if a not in table:
                 raise HilError(f"--map-axes: no column {a!r} in {results} (numeric inputs: {', '.join(cand) or 'none'})")
+            if any(v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))) for v in table[a]):
+                # e.g. controller: a map's axis is a number (the controllers are drawn side by side)
+                raise HilError(f"--map-axes: column {a!r} of {results} is not numeric (numeric inputs: "
+                               f"{', '.join(cand) or 'none'})")
+        if axes[0] == axes[1]:
+            raise HilError(f"--map-axes {axes[0]},{axes[1]}: give two different columns")
     return axes, random_axes
 
 
