@@ -287,7 +287,7 @@ def test_replay_onto_a_bus_shortens_long_gaps(tmp_path):
 
 def test_perf_refuses_a_step_count_that_would_only_fill_memory():
     p = hil("perf", "--controller-only", "--steps", "99999999999999")
-    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--steps must be from 100 to 1,000,000" in p.stderr
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--steps must be at least 100 and at most 1,000,000" in p.stderr
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -191,7 +191,8 @@ def run(args) -> int:
     if not 100 <= args.steps <= MAX_STEPS:
         # every step's time and output are kept for the report: an unbounded count would only
         # fill memory (25 MB a second of steps) before it printed anything
-        raise HilError(f"--steps must be from 100 to {MAX_STEPS:,} (1000 s of 1 ms steps), got {args.steps}")
+        raise HilError(f"--steps must be at least 100 and at most {MAX_STEPS:,} (1000 s of 1 ms steps), "
+                       f"got {args.steps}")
     if args.repeat < 1:
         raise HilError(f"--repeat must be at least 1, got {args.repeat}")
     if args.json and not Path(args.json).resolve().parent.is_dir():
