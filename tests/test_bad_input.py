@@ -334,3 +334,13 @@ def test_a_session_that_is_not_text_is_one_line(tmp_path):
     (tmp_path / "bad.session").write_bytes(b"\xff\xfe\x00garbage")
     p = hil("node", "controller", "--bus", "virtual", "--session", "bad.session", cwd=tmp_path)
     assert p.returncode == 2 and "not UTF-8 text" in p.stderr and "internal error" not in p.stderr, p.stderr
+
+
+def test_outputs_named_for_another_format_are_refused(tmp_path):
+    """`hil compare -o x.csv` wrote Parquet into a .csv (`hil sweep -o` refused it); `phase-plane
+    --write-params x.txt` wrote what `hil run --stability-params` then refused (it reads .json)."""
+    p = hil("compare", "--scenario", "dlc", "--cases", "1", "-o", "x.csv", cwd=tmp_path)
+    assert p.returncode == 2 and "name the file *.parquet" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    p = hil("phase-plane", "--write-params", "x.txt", cwd=tmp_path)
+    assert p.returncode == 2 and "name it *.json" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    assert not (tmp_path / "x.csv").exists() and not (tmp_path / "x.txt").exists()

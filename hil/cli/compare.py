@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 import sys
+from pathlib import Path
 
 from hil.errors import HilError, write_json, write_output
 from hil.validate import flag, ranged
@@ -183,6 +184,8 @@ def cmd_compare(args) -> int:
     cases = _parse_list(args.cases, tuple(CASES), "cases", int)
     if args.workers is not None and args.workers < 1:
         raise HilError("--workers must be >= 1")
+    if args.output is not None and Path(args.output).suffix.lower() != ".parquet":  # as `hil sweep -o`
+        raise HilError(f"-o {args.output}: the results are Parquet; name the file *.parquet")
     if args.duration is not None and not args.duration > 0:
         raise HilError("--duration must be a positive number of seconds")
     from controller.controller import PRESETS

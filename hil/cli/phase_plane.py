@@ -88,6 +88,10 @@ def _validate(args) -> None:
         raise HilError("--portrait-mu must lie in [0.05, 1.5]")
     if args.roll_ay_g is not None and not (0.0 <= args.roll_ay_g <= 3.0):
         raise HilError("--roll-ay-g must lie in [0, 3]")
+    if args.write_params is not None and Path(args.write_params).suffix.lower() != ".json":
+        # what `hil run --stability-params` reads back: a .json file
+        raise HilError(f"--write-params {args.write_params}: the parameters are JSON, which `hil run "
+                       "--stability-params` reads from a *.json file; name it *.json")
     for opt, path in (("--json", args.json), ("--write-params", args.write_params)):
         if path is not None and not (opt == "--json" and path == "-"):
             parent = Path(path).expanduser().resolve().parent
