@@ -8,9 +8,20 @@ written when the check fails. It also checks that each output can be made where 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from hil.errors import HilError
+
+
+@dataclass(frozen=True)
+class FileRoles:
+    """A subcommand's file options by role: argparse dest -> how the user spells it."""
+
+    inputs: dict[str, str]
+    outputs: dict[str, str]
+    dirs: dict[str, str]
+    made: dict[str, str]
 
 
 def declare_files(parser, inputs: dict[str, str] | None = None, outputs: dict[str, str] | None = None,
@@ -19,7 +30,8 @@ def declare_files(parser, inputs: dict[str, str] | None = None, outputs: dict[st
     (`inputs`), writes into an existing directory (`outputs`), writes making the directories
     above it (`made`: a sweep's results), and the directories it writes into, making them
     (`dirs`)."""
-    parser.set_defaults(_file_roles=(dict(inputs or {}), dict(outputs or {}), dict(dirs or {}), dict(made or {})))
+    parser.set_defaults(_file_roles=FileRoles(dict(inputs or {}), dict(outputs or {}), dict(dirs or {}),
+                                              dict(made or {})))
 
 
 def _given(args, roles: dict[str, str]) -> list[tuple[str, str]]:
@@ -73,12 +85,12 @@ def check_files(args) -> None:
     roles = getattr(args, "_file_roles", None)
     if not roles:
         return
-    inputs, outputs, made = _given(args, roles[0]), _given(args, roles[1]), _given(args, roles[3])
+    inputs, outputs, made = _given(args, roles.inputs), _given(args, roles.outputs), _given(args, roles.made)
     for label, path in outputs:
         _writable_place(label, path, False, False)
     for label, path in made:
         _writable_place(label, path, False, True)
-    for label, path in _given(args, roles[2]):
+    for label, path in _given(args, roles.dirs):
         _writable_place(label, path, True, True)
     outputs += made
     for i, (olabel, out) in enumerate(outputs):

@@ -16,13 +16,13 @@ Structure for extension: `synthetic_trajectory()` -> states, `controller_benchma
 
 from __future__ import annotations
 
-from hil.validate import flag, ranged
+from hil.validate import ranged
 
 import math
 import statistics
 import time
-from pathlib import Path
 
+from hil.cli._files import declare_files
 from hil.errors import HilError, write_json
 
 NAME = "perf"
@@ -195,8 +195,6 @@ def run(args) -> int:
                        f"got {args.steps}")
     if args.repeat < 1:
         raise HilError(f"--repeat must be at least 1, got {args.repeat}")
-    if args.json and not Path(args.json).resolve().parent.is_dir():
-        raise HilError(f"cannot write {args.json}: no such directory")
     formulations = ("condensed", "sparse") if args.formulation == "both" else (args.formulation,)
     results = {}
     from controller.params import DEFAULT
@@ -245,6 +243,7 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--repeat", type=int, default=5, metavar="N",
                    help="closed-loop runs on the local bus: repeats, the median reported (default 5)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    declare_files(p, outputs={"json": "--json"})
     p.set_defaults(func=run)
 
 

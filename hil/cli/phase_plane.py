@@ -92,11 +92,6 @@ def _validate(args) -> None:
         # what `hil run --stability-params` reads back: a .json file
         raise HilError(f"--write-params {args.write_params}: the parameters are JSON, which `hil run "
                        "--stability-params` reads from a *.json file; name it *.json")
-    for opt, path in (("--json", args.json), ("--write-params", args.write_params)):
-        if path is not None and not (opt == "--json" and path == "-"):
-            parent = Path(path).expanduser().resolve().parent
-            if not parent.is_dir():
-                raise HilError(f"cannot write {path}: {parent} is not a directory ({opt})")
 
 
 @dataclass
