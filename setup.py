@@ -1,7 +1,8 @@
-"""The one compiled part: the plant's state derivative (sim_ecu/_plant_deriv.c), the closed loop's
-largest single cost in Python. Optional: where it cannot be built (no C compiler), the install
-goes on and the plant runs its Python derivative, which gives the same results bit for bit
-(docs/performance.md). Everything else is in pyproject.toml."""
+"""The compiled parts: the plant's state derivative (sim_ecu/_plant_deriv.c) and the checked frame
+encoder (hil/protocol/_fastframe.c), the closed loop's largest single costs in Python. Optional:
+where they cannot be built (no C compiler), the install goes on and the plant and the codec run
+their Python functions, which give the same results bit for bit (docs/performance.md). Everything
+else is in pyproject.toml."""
 
 import hashlib
 from pathlib import Path
@@ -9,14 +10,19 @@ from pathlib import Path
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
-SOURCE = "sim_ecu/_plant_deriv.c"
-# The source's hash goes into the module: a tree whose source has changed since its build (an
-# editable install after a pull) is told, and the plant falls back to Python (sim_ecu/vehicle.py).
-SOURCE_SHA256 = hashlib.sha256((Path(__file__).parent / SOURCE).read_bytes()).hexdigest()
+# Each source's hash goes into its module: a tree whose source has changed since its build (an
+# editable install after a pull) is told, and falls back to Python (sim_ecu/vehicle.py,
+# hil/protocol/fastcodec.py).
+def _sha256(source: str) -> str:
+    return hashlib.sha256((Path(__file__).parent / source).read_bytes()).hexdigest()
+
+
+def _extension(name: str, source: str, macro: str) -> Extension:
+    return Extension(name, [source], optional=True, define_macros=[(macro, f'"{_sha256(source)}"')])
 
 
 class BuildExt(build_ext):
-    """No fused multiply-adds: the compiled derivative must round as CPython's float operations
+    """No fused multiply-adds: the compiled code must round as CPython's float operations
     do (GCC contracts a * b + c by default where the CPU has FMA, e.g. on arm64)."""
 
     def build_extensions(self):
@@ -27,7 +33,7 @@ class BuildExt(build_ext):
 
 
 setup(
-    ext_modules=[Extension("sim_ecu._plant_deriv", [SOURCE], optional=True,
-                           define_macros=[("PLANT_DERIV_SOURCE_SHA256", f'"{SOURCE_SHA256}"')])],
+    ext_modules=[_extension("sim_ecu._plant_deriv", "sim_ecu/_plant_deriv.c", "PLANT_DERIV_SOURCE_SHA256"),
+                 _extension("hil.protocol._fastframe", "hil/protocol/_fastframe.c", "FASTFRAME_SOURCE_SHA256")],
     cmdclass={"build_ext": BuildExt},
 )

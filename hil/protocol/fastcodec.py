@@ -25,6 +25,7 @@ other schemes call the layout's own CRC. Both functions take a `hil.protocol.cod
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from typing import Any, Callable
 
@@ -137,14 +138,15 @@ def _compile(src: str, ns: dict, name: str) -> Callable:
     return ns[name]
 
 
-def encoder(info: Any, checked: bool = False) -> Callable[[dict, int], Any] | None:
+def encoder(info: Any, checked: bool = False, compiled: bool = True) -> Callable[[dict, int], Any] | None:
     """The generated encoder of one message (`hil.protocol.codec.MessageSpec`), None if the layout is not plain.
 
     `checked=True`: the function returns (payload, what `checker(info)` gives for that payload)
     instead of the payload: the receive check of a frame this process encoded, worked out from
     the raw values it put in (the same raw integers the check would read back, the same scale
     and offset arithmetic, the CRC it computed), without reading the bytes back. None if the
-    counter or CRC signal is not a plain unsigned integer.
+    counter or CRC signal is not a plain unsigned integer. With `checked=True` and `compiled`
+    (the default), the compiled form of that function where there is one (`compiled_encoder`).
     """
     msg = info.message
     if not _usable(msg):
@@ -183,7 +185,103 @@ def encoder(info: Any, checked: bool = False) -> Callable[[dict, int], Any] | No
     counter = f"(counter & {info.counter.mask})" if info.counter is not None else "None"
     body.append("return d, ({" + ", ".join(items) + f"}}, {counter}, True)")
     src = "def encode(values, counter):\n" + "".join(f"    {line}\n" for line in body)
-    return _compile(src, ns, "encode")
+    generated = _compile(src, ns, "encode")
+    return compiled_encoder(info, generated) if compiled else generated
+
+
+# -- the checked encoder compiled (hil/protocol/_fastframe.c) -----------------------------------
+try:
+    from hil.protocol import _fastframe
+except ImportError:  # not built (no C compiler at install): the generated functions alone
+    _fastframe = None
+if _fastframe is not None:
+    import hashlib
+    import warnings
+    from pathlib import Path
+
+    _src = Path(__file__).with_name("_fastframe.c")
+    if _src.is_file() and hashlib.sha256(_src.read_bytes()).hexdigest() != getattr(_fastframe, "source_sha256", ""):
+        warnings.warn("hil/protocol/_fastframe.c changed since its extension was built: frames are encoded by the "
+                      "generated Python functions (rebuild: pip install -e .)", RuntimeWarning, stacklevel=1)
+        _fastframe = None
+
+
+def _use_compiled() -> bool:
+    return _fastframe is not None and os.environ.get("YRIC_PURE_PYTHON") != "1"
+
+
+def _frame_spec(info: Any) -> tuple | None:
+    """What `_fastframe.encoder` needs of a message, worked out as `encoder(info, checked=True)`
+    and `_crc_lines` work it out (the same limits, raw ranges, constants and CRC steps), or None
+    where the compiled encoder does not take the message (then the generated one is used
+    alone): a data ID that depends on the counter, a vendor checksum, a signal wider than 52
+    bits, a constant that is not a plain int or float or an int beyond 2^53, an empty payload or
+    more than 64 signals."""
+    msg, scheme = info.message, info.scheme
+    if not 1 <= info.length <= 64 or len(msg.signals) > 64:
+        return None
+    roles = {}
+    if scheme is not None:
+        if scheme.counter_signal is not None:
+            roles[scheme.counter_signal] = 1
+        if scheme.crc_signal is not None:
+            roles[scheme.crc_signal] = 2
+    sigs = []
+    for s in msg.signals:
+        conv = _inner(s.conversion)
+        kind = {IdentityConversion: 0, LinearConversion: 1, LinearIntegerConversion: 2}[type(conv)]
+        role = roles.get(s.name, 0)
+        sc, of = (1, 0) if kind == 0 else (conv.scale, conv.offset)
+        if role:
+            lo = hi = 0
+            raw_lo, raw_hi = 0, 0
+        else:
+            lo, hi = info.limits[s.name]
+            raw_lo, raw_hi = info.raw_range(s)
+        for c in (lo, hi, sc, of):
+            if type(c) not in (int, float) or (type(c) is int and abs(c) > 2**53):
+                return None
+        if s.length > 52:
+            return None
+        enc_of = int(kind == 1 and not _zero(of))  # `_pack_lines` leaves a zero offset out
+        phys_of = int(not (_zero(of) and sc > 0))  # `_physical` likewise
+        sigs.append((s.name, role, s.start, s.length, int(s.is_signed), kind, lo, hi, raw_lo, raw_hi, sc, of,
+                     enc_of, phys_of))
+    counter = (info.counter.mask, info.counter.shift) if info.counter is not None else None
+    crc = None
+    if info.crc is not None:
+        layout = info.crc_layout
+        before = scheme.data_id_position == "before"
+        did = layout.static_did
+        if did is None:
+            return None  # the data ID of each counter value: the generated function's DID(counter)
+        covered = tuple((i, layout.zero_masks.get(i, 0xFF)) for i in layout.covered)
+        after = () if before else tuple(did)
+        if scheme.checksum is crc16_ccitt:
+            table = _table16(0x1021)
+            c0 = 0xFFFF
+            for b in (did if before else b""):
+                c0 = ((c0 << 8) & 0xFFFF) ^ table[((c0 >> 8) ^ b) & 0xFF]
+            crc = (16, c0, 0, info.crc.mask, info.crc.shift, covered, after, table)
+        elif scheme.table_driven:
+            c0 = crc8_register(did if before else b"", scheme.crc_poly, scheme.crc_init)
+            crc = (8, c0, scheme.crc_xor_out & 0xFF, info.crc.mask, info.crc.shift, covered, after,
+                   crc8_table(scheme.crc_poly & 0xFF))
+        else:
+            return None
+    return (info.length, tuple(sigs), counter, crc)
+
+
+def compiled_encoder(info: Any, generated: Callable) -> Callable:
+    """The compiled form of the generated checked encoder `generated` of `info` (which it calls
+    for every case it does not take itself), or `generated` where there is none: the extension
+    not built, `YRIC_PURE_PYTHON=1`, or a message it does not take (`_frame_spec`)."""
+    if not _use_compiled():
+        return generated
+    spec = _frame_spec(info)
+    if spec is None:
+        return generated
+    return _fastframe.encoder(spec, generated)
 
 
 def _pack_lines(info: Any, given: list, checked: bool, ns: dict, rname: dict) -> list[str]:
