@@ -259,7 +259,9 @@ IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg
 def image_path(text: str) -> str:
     """argparse `type=` for a figure file: a suffix matplotlib writes, not a directory."""
     p = Path(text)
-    if not text or p.is_dir():
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty file name; give a file name such as run.png")
+    if p.is_dir():
         raise argparse.ArgumentTypeError(f"{_show(text)} is a directory; give a file name such as run.png")
     if p.suffix.lower() not in IMAGE_SUFFIXES:
         raise argparse.ArgumentTypeError(

@@ -36,7 +36,7 @@ def test_bitrate_as_a_bus_keyword_works_in_every_command(tmp_path, capsys):
     assert main(["monitor", "--bus", _chan(), "--bus-kwargs", "bitrate=500000", "--duration", "0.05"]) == 0
     assert main(["replay", str(log), "--bus", _chan(), "--bus-kwargs", "bitrate=500000"]) == 0
     assert main(["bench", "--profile", "yric", "--bus", _chan(), "--bus-kwargs", "bitrate=500000", "--dry-run",
-                 "--duration", "0.05", "--log", "", "--max-missed", "500", "--max-gap", "500"]) == 0
+                 "--duration", "0.05", "--no-log", "--max-missed", "500", "--max-gap", "500"]) == 0
     out = capsys.readouterr()
     assert "internal error" not in out.err, out.err
 
@@ -52,7 +52,7 @@ def test_bitrate_as_a_bus_keyword_works_in_every_command(tmp_path, capsys):
      "contradicts --fd"),
     (["monitor", "--bus", "virtual", "--bus-kwargs", "interface=socketcan", "--duration", "0.05"], "interface"),
     (["bench", "--profile", "yric-fd", "--bus", "virtual", "--bus-kwargs", "fd=false", "--dry-run",
-      "--duration", "0.05", "--log", ""], "contradicts the profile"),
+      "--duration", "0.05", "--no-log"], "contradicts the profile"),
 ])
 def test_contradicting_bus_keywords_are_refused(capsys, argv, needle):
     rc = main([*argv, *(["--duration", "0.05"] if argv[0] == "run" else [])])

@@ -317,7 +317,7 @@ def test_sigterm_zero_torque_within_one_command_period(clock):
     clock.every(0.002, signal_after_startup, offset=0.0007)
     with contextlib.redirect_stdout(buf):
         rc = main(["bench", "--profile", "hx400", "--bus", f"virtual:sig-{uuid.uuid4().hex[:6]}",
-                   "--dry-run", "--arm", "--controller", "off", "--duration", "60", "--log", "",
+                   "--dry-run", "--arm", "--controller", "off", "--duration", "60", "--no-log",
                    "--print-every", "0.1", "--no-rt"])
     out = buf.getvalue()
     assert rc == 0, out

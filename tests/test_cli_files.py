@@ -77,3 +77,19 @@ def test_export_dbc_refuses_the_profiles_own_files(tmp_path, capsys):
     capsys.readouterr()
     assert main(["profile", "export-dbc", str(toml), "-o", str(tmp_path / "out.dbc")]) == 0
     assert (tmp_path / "out.dbc").stat().st_size > 0
+
+
+def test_an_empty_file_name_is_refused_before_the_run(tmp_path, capsys):
+    """`--log ''` ran the whole run and wrote no log, silently; an empty name for any file
+    option or argument is one line now."""
+    for argv, label in ((["run", "--log", ""], "--log"), (["run", "--json", " "], "--json"),
+                        (["decode", ""], "LOG"), (["run", "--plot", ""], "--plot")):  # (the figure's type check says it first)
+        _refused(capsys, argv, [], f"{label}: an empty file name")
+
+
+def test_bench_keeps_no_log_only_when_told(capsys):
+    """A bench run without a log is `--no-log` (it was `--log ''`, which now names no file and is
+    refused as for every command); the two together contradict."""
+    _refused(capsys, ["bench", "--profile", "hx400", "--dry-run", "--log", ""], [], "--log: an empty file name")
+    _refused(capsys, ["bench", "--profile", "hx400", "--dry-run", "--no-log", "--log", "x.log"], [],
+             "--log and --no-log contradict")

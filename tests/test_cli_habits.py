@@ -40,11 +40,14 @@ def test_bus_kwargs_is_python_can_spelling_of_bus_opt(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
-def test_mistyped_option_prints_the_subcommands_usage():
+def test_mistyped_option_is_one_line_naming_the_subcommands_help_and_the_nearest_option():
     r = hil("run", "--sped", "80")
     assert r.returncode == 2
-    assert r.stderr.startswith("usage: hil run ")
-    assert "unrecognized arguments: --sped 80" in r.stderr
+    assert r.stderr.strip() == ("hil: error: unrecognized arguments: --sped 80 (did you mean --speed?) "
+                                "(see `hil run --help`)")
+    r = hil("bench", "commission", "--zzz")  # a nested subcommand's own help
+    assert r.returncode == 2
+    assert r.stderr.strip() == "hil: error: unrecognized arguments: --zzz (see `hil bench commission --help`)"
 
 
 def test_hil_alone_lists_the_commands():
@@ -410,7 +413,7 @@ def test_bench_odrive_dry_run_honours_print_every(monkeypatch, capsys):
 
     use_sim_clock(monkeypatch)
     rc = main(["bench", "--profile", "odrive", "--bus", "virtual:pe-odrive", "--dry-run", "--duration", "0.3",
-               "--log", "", "--no-rt", "--print-every", "0.1"])
+               "--no-log", "--no-rt", "--print-every", "0.1"])
     out = capsys.readouterr().out
     assert rc == 0, out
     sent = re.search(r"would have sent: (.*)", out).group(1)

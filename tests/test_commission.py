@@ -303,7 +303,7 @@ def test_an_unwritable_record_place_is_refused_before_any_torque(tmp_path, capsy
     blocker = tmp_path / "a-file"
     blocker.write_text("")
     code = main(["bench", "commission", "--profile", "yric", "--bus", f"virtual:c-{uuid.uuid4().hex[:8]}",
-                 "--arm", "--dry-run", "--log", "", "--state-dir", str(blocker / "sub")])
+                 "--arm", "--dry-run", "--no-log", "--state-dir", str(blocker / "sub")])
     out, err = capsys.readouterr()
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a writable directory" in err, err
     assert "N*m for" not in out and "PASS" not in out
@@ -311,7 +311,7 @@ def test_an_unwritable_record_place_is_refused_before_any_torque(tmp_path, capsy
     # refused before the steps too, where it failed after them and the record was lost
     if Path("/proc/self").is_dir():
         code = main(["bench", "commission", "--profile", "yric", "--bus", f"virtual:c-{uuid.uuid4().hex[:8]}",
-                     "--arm", "--dry-run", "--log", "", "--state-dir", "/proc/no-such-dir"])
+                     "--arm", "--dry-run", "--no-log", "--state-dir", "/proc/no-such-dir"])
         out, err = capsys.readouterr()
         assert code == 2 and len(err.strip().splitlines()) == 1 and "cannot make /proc/no-such-dir" in err, err
         assert "N*m for" not in out and "PASS" not in out
@@ -331,7 +331,7 @@ def _cli(capsys, *args) -> tuple[int, str, str]:
 
 def _bench_args(profile: str, bus: str, *extra: str) -> list[str]:
     return ["bench", "--profile", profile, "--bus", bus, "--arm", "--controller", "off", "--duration", "0.2",
-            "--no-rt", "--log", "", "--max-gap", "500", "--max-missed", "5000", *extra]
+            "--no-rt", "--no-log", "--max-gap", "500", "--max-missed", "5000", *extra]
 
 
 def test_bench_arm_refuses_an_uncommissioned_profile(capsys, monkeypatch):
@@ -408,7 +408,7 @@ def test_a_dry_run_says_what_a_real_arm_would_refuse_and_goes_on(capsys, tmp_pat
 def test_commission_refusals(capsys, monkeypatch, tmp_path):
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
     bus = f"virtual:com-{uuid.uuid4().hex[:8]}"
-    base = ["bench", "commission", "--bus", bus, "--no-rt", "--log", ""]
+    base = ["bench", "commission", "--bus", bus, "--no-rt", "--no-log"]
     # no --arm on a real bus (a --dry-run needs none: test_commission_dry_run_needs_no_arm)
     code, _, err = _cli(capsys, *base, "--profile", "yric")
     assert code == 2 and len(err.splitlines()) == 1 and "give --arm" in err
@@ -434,7 +434,7 @@ def test_commission_on_a_real_bus_without_direction_check_marks_the_rows(capsys,
     # never comes, the bench stops on it (exit 1) with zero torque; nothing is recorded as a pass.
     bus = f"virtual:com-{uuid.uuid4().hex[:8]}"
     code, out, err = _cli(capsys, "bench", "commission", "--profile", "yric", "--bus", bus, "--arm",
-                          "--no-direction-check", "--no-rt", "--log", "", "--max-gap", "500", "--max-missed", "5000")
+                          "--no-direction-check", "--no-rt", "--no-log", "--max-gap", "500", "--max-missed", "5000")
     assert code == 1, out + err
     assert "no feedback from FL, FR, RL, RR" in out and "FAIL: 0 of 4 wheels pass" in out
     assert not record_path().exists() or json.loads(record_path().read_text())["records"] == []
@@ -444,7 +444,7 @@ def test_bench_arm_with_a_commissioning_pass_from_a_dry_run_rehearsal(capsys, tm
     # The rehearsal's pass is kept, and a later real --arm on that bus still refuses
     bus = f"virtual:com-{uuid.uuid4().hex[:8]}"
     code, out, err = _cli(capsys, "bench", "commission", "--profile", "yric", "--bus", bus, "--arm", "--dry-run",
-                          "--no-rt", "--log", "", "--step-s", "0.2", "--print-every", "100", "--max-gap", "500",
+                          "--no-rt", "--no-log", "--step-s", "0.2", "--print-every", "100", "--max-gap", "500",
                           "--max-missed", "5000")
     assert code == 0, out + err
     assert "recorded as a dry run" in out
@@ -519,6 +519,6 @@ def test_commission_dry_run_needs_no_arm(capsys, tmp_path):
     """`hil bench commission --dry-run` rehearses without --arm, as `hil bench --dry-run` does:
     nothing is sent, the simulated inverters get the steps (behaviour changed: it refused)."""
     code, out, err = _cli(capsys, "bench", "commission", "--profile", "yric", "--bus", f"virtual:com-{uuid.uuid4().hex[:8]}",
-                          "--dry-run", "--no-rt", "--log", "", "--print-every", "100")
+                          "--dry-run", "--no-rt", "--no-log", "--print-every", "100")
     assert code == 0, err
     assert "PASS" in out and "FL" in out

@@ -197,7 +197,7 @@ def test_bench_and_run_print_the_same_periods_and_horizon(tmp_path, capsys, monk
     prof = slow_hx400(tmp_path)
     ch = f"periods-{uuid.uuid4().hex[:6]}"
     rc = main(["bench", "--profile", prof, "--bus", f"virtual:{ch}", "--dry-run", "--controller", "yric",
-               "--duration", "0.2", "--log", "", "--max-missed", "500", "--max-gap", "500"])
+               "--duration", "0.2", "--no-log", "--max-missed", "500", "--max-gap", "500"])
     bench_out = capsys.readouterr().out
     assert rc == 0, bench_out
     rc = main(["run", "--profile", prof, "--duration", "0.2", "--json", str(tmp_path / "run.json")])

@@ -188,7 +188,7 @@ def _one_error_line(r):
 
 
 def test_bad_cpu_is_one_line():
-    r = _hil("bench", "--profile", "hx400", "--bus", "virtual", "--dry-run", "--cpu", "4096", "--log", "")
+    r = _hil("bench", "--profile", "hx400", "--bus", "virtual", "--dry-run", "--cpu", "4096", "--no-log")
     assert r.returncode == 2 and "--cpu 4096" in _one_error_line(r)
     r = _hil("run", "--mode", "realtime", "--no-rt", "--cpu", "0", "--duration", "0.1")
     assert r.returncode == 2 and "--cpu" in _one_error_line(r)
@@ -211,7 +211,7 @@ def test_bench_dry_run_5s_with_two_cpu_bound_competitors():
     try:
         time.sleep(0.3)
         r = _hil("bench", "--profile", "hx400", "--bus", f"virtual:rt-{uuid.uuid4().hex[:6]}", "--dry-run",
-                 "--duration", "5", "--log", "", timeout=600)
+                 "--duration", "5", "--no-log", timeout=600)
     finally:
         for p in comp:
             p.kill()
@@ -253,7 +253,7 @@ def test_dry_run_rehearses_the_handshake_without_arm(monkeypatch):
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
             rc = main(["bench", "--profile", "hx400", "--bus", f"virtual:{ch}", "--dry-run", "--controller", "yric",
-                       "--duration", "0.4", "--log", "", "--print-every", "0", "--no-rt",
+                       "--duration", "0.4", "--no-log", "--print-every", "0", "--no-rt",
                        "--max-missed", "500", "--max-gap", "500"])
         assert sniffer.recv(0.2) is None  # nothing reached the bus
     finally:
@@ -278,7 +278,7 @@ def test_dry_run_rehearses_the_handshake_without_arm(monkeypatch):
 
 # ----------------------------------------------------------------------------- raised limits
 
-BENCH = ("bench", "--profile", "hx400", "--dry-run", "--controller", "off", "--duration", "0.2", "--log", "",
+BENCH = ("bench", "--profile", "hx400", "--dry-run", "--controller", "off", "--duration", "0.2", "--no-log",
          "--no-rt", "--max-missed", "500", "--max-gap", "500")
 
 

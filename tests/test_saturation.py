@@ -57,7 +57,7 @@ def test_bench_reports_saturated_signals(narrow_speed_profile, capsys):
     assert '\nmodel = "cascadia"\n' in text
     narrow_speed_profile.write_text(text.replace('\nmodel = "cascadia"\n', "\n"))
     rc = main(["bench", "--profile", str(narrow_speed_profile), "--bus", f"virtual:sat-{uuid.uuid4().hex[:6]}",
-               "--dry-run", "--controller", "off", "--duration", "0.1", "--log", "", "--max-missed", "500",
+               "--dry-run", "--controller", "off", "--duration", "0.1", "--no-log", "--max-missed", "500",
                "--max-gap", "500"])
     out = capsys.readouterr().out
     assert rc == 0, out

@@ -121,7 +121,7 @@ def test_a_dry_run_of_the_bench_with_the_shipped_odrive_profile_prints_the_simul
     use_sim_clock(monkeypatch)  # the bench on a simulated clock: its start-up waits hold at any load
 
     rc = main(["bench", "--profile", "odrive", "--bus", "virtual:simdev-dry", "--dry-run", "--arm",
-               "--controller", "off", "--duration", "0.2", "--log", "", "--max-missed", "500", "--max-gap", "200",
+               "--controller", "off", "--duration", "0.2", "--no-log", "--max-missed", "500", "--max-gap", "200",
                "--print-every", "10"])
     out = capsys.readouterr().out
     assert rc == 0, out
@@ -141,7 +141,7 @@ def test_a_failed_start_up_in_a_dry_run_says_what_the_device_reported(tmp_path, 
 
     p = profile_copy(tmp_path, "cascadia", [("values = { OFF = 0, ENABLE = 1 }", "values = { OFF = 1, ENABLE = 0 }")], vectors=False)  # the vectors catch it at load now; here: the simulated device
     rc = main(["bench", "--profile", p, "--bus", "virtual:simdev-fail", "--dry-run", "--arm", "--controller", "off",
-               "--duration", "0.2", "--log", "", "--max-missed", "500", "--max-gap", "200", "--print-every", "10"])
+               "--duration", "0.2", "--no-log", "--max-missed", "500", "--max-gap", "200", "--print-every", "10"])
     out = capsys.readouterr().out
     assert rc != 0, out
     lines = out.splitlines()

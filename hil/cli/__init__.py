@@ -70,10 +70,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args, unknown = parser.parse_known_args(argv)
         if unknown:
-            # A mistyped option: the subcommand's own usage (argparse would print the top-level one).
-            sub = _subparser(parser, getattr(args, "command", None)) or parser
-            sys.stderr.write(sub.format_usage())
-            raise UsageError(f"unrecognized arguments: {' '.join(unknown)} (see `{sub.prog} --help`)")
+            # A mistyped option: one line naming the (sub)command's help, and the nearest option
+            # it has where one is close (argparse would print the top-level usage).
+            sub = _subparser(parser, sys.argv[1:] if argv is None else argv)
+            raise UsageError(f"unrecognized arguments: {' '.join(unknown)}{_nearest(sub, unknown)} "
+                             f"(see `{sub.prog} --help`)")
     except UsageError as exc:
         print(f"hil: error: {escape(exc, 2000)}", file=sys.stderr)
         return 2
@@ -112,11 +113,30 @@ def main(argv: list[str] | None = None) -> int:
         return 70
 
 
-def _subparser(parser: argparse.ArgumentParser, name: str | None) -> argparse.ArgumentParser | None:
-    for action in parser._subparsers._group_actions if parser._subparsers else ():
-        if isinstance(action, argparse._SubParsersAction) and name in action.choices:
-            return action.choices[name]
-    return None
+def _subparser(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.ArgumentParser:
+    """The innermost (sub)command parser the words of `argv` name (`hil bench commission ...`:
+    the parser of `commission`)."""
+    for word in argv:
+        if word.startswith("-"):
+            continue
+        for action in parser._subparsers._group_actions if parser._subparsers else ():
+            if isinstance(action, argparse._SubParsersAction) and word in action.choices:
+                parser = action.choices[word]
+                break
+    return parser
+
+
+def _nearest(parser: argparse.ArgumentParser, unknown: list[str]) -> str:
+    """' (did you mean --speed?)' for a mistyped long option close to one the parser has."""
+    import difflib
+
+    options = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    for word in unknown:
+        if word.startswith("--"):
+            close = difflib.get_close_matches(word.split("=", 1)[0], options, n=1, cutoff=0.85)
+            if close:
+                return f" (did you mean {close[0]}?)"
+    return ""
 
 
 if __name__ == "__main__":

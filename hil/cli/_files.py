@@ -85,6 +85,10 @@ def check_files(args) -> None:
     roles = getattr(args, "_file_roles", None)
     if not roles:
         return
+    for dest, label in {**roles.inputs, **roles.outputs, **roles.dirs, **roles.made}.items():
+        value = getattr(args, dest, None)
+        if any(isinstance(v, str) and not v.strip() for v in (value if isinstance(value, (list, tuple)) else (value,))):
+            raise HilError(f"{label}: an empty file name (give a path)")
     inputs, outputs, made = _given(args, roles.inputs), _given(args, roles.outputs), _given(args, roles.made)
     for label, path in outputs:
         _writable_place(label, path, False, False)

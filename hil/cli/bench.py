@@ -16,7 +16,7 @@ from hil.bench.runtime import (  # noqa: F401  (the former place)
 from hil.errors import HilError
 from hil.loop.options import profile_file_help
 from hil.loop.realtime import add_realtime_arguments, policy_from_args
-from hil.validate import ranged
+from hil.validate import flag, ranged
 from hil.cli._files import declare_files
 
 NAME = "bench"
@@ -35,13 +35,22 @@ def _profile_of(args) -> str:
     return profile
 
 
+def _log_of(args) -> str | None:
+    """The log's path, None for the dated default, "" for none (`--no-log`)."""
+    if args.no_log:
+        if args.log is not None:
+            raise HilError("--log and --no-log contradict each other: give one")
+        return ""
+    return args.log
+
+
 def config_from_args(args) -> BenchConfig:
     profile = _profile_of(args)
     return BenchConfig(profile=profile, bus=args.bus, bitrate=args.bitrate, data_bitrate=args.data_bitrate,
                        bus_opts=dict(args.bus_opt or []),
                        scenario=args.scenario, speed_kmh=args.speed, mu=args.mu, controller=args.controller,
                        duration=args.duration, arm=args.arm, max_torque=args.max_torque,
-                       max_torque_rate=args.max_torque_rate, dry_run=args.dry_run, log=args.log,
+                       max_torque_rate=args.max_torque_rate, dry_run=args.dry_run, log=_log_of(args),
                        max_missed=args.max_missed, max_gap=args.max_gap / 1e3,
                        print_every=args.print_every, realtime=policy_from_args(args),
                        state=args.state, sensors=args.sensors)
@@ -66,7 +75,7 @@ def commission_config_from_args(args):
                             # a dry run steps only the simulated inverters (nothing is sent): it needs
                             # no --arm, as `hil bench --dry-run` needs none to rehearse
                             bus_opts=dict(args.bus_opt or []), arm=args.arm or args.dry_run, max_torque=args.max_torque,
-                            max_torque_rate=args.max_torque_rate, dry_run=args.dry_run, log=args.log,
+                            max_torque_rate=args.max_torque_rate, dry_run=args.dry_run, log=_log_of(args),
                             max_missed=args.max_missed, max_gap=args.max_gap / 1e3, print_every=args.print_every,
                             realtime=policy_from_args(args), step_fraction=args.step_fraction, step_s=args.step_s,
                             wheel_inertia=args.wheel_inertia, direction_check=not args.no_direction_check,
@@ -97,7 +106,8 @@ def _safety_arguments(p, what: str) -> None:
                    help="where the commissioning record commissioning.json lives (default $HIL_STATE_DIR, else "
                         "$XDG_STATE_HOME/yric-hil, else ~/.local/state/yric-hil)")
     p.add_argument("--log", default=None, metavar="FILE", help=f"log every frame here (default {what}-DATE-TIME.log)")
-    p.add_argument("--print-every", type=float, default=0.5, metavar="S",
+    p.add_argument("--no-log", action="store_true", help="keep no log of the frames (a rehearsal; not on a real bench)")
+    p.add_argument("--print-every", type=flag(0.0, 3600.0, "s"), default=0.5, metavar="S",
                    help="dry run: an unchanged cyclic frame is printed again after S s (default 0.5; 0: every "
                         "frame); event frames and every change are always printed")
     p.add_argument("--max-missed", type=ranged("max_missed"), default=25, metavar="N",
