@@ -129,6 +129,13 @@ def test_linked_axes_move_together_with_their_labels():
     ({"random": {"samples": 4, "controller": {"low": 0, "high": 1}}}, "not numeric"),
     ({"sweep": {"timeout": 3}}, "unknown key"),
     ({"bases": {}}, "unknown table"),
+    # accepted silently before: an empty spec ran one default point, a number named the results,
+    # a negative spread was taken as its absolute value, low/high beside nominal/spread dropped the latter
+    ({}, "the spec is empty"),
+    ({"sweep": {"name": 5}}, "name must be a short text"),
+    ({"sweep": {"name": "../x"}}, "name must be a short text"),
+    ({"random": {"samples": 2, "mu": {"nominal": 0.7, "spread": -0.05}}}, "spread must be > 0"),
+    ({"random": {"samples": 2, "mu": {"low": 0.5, "high": 0.9, "nominal": 0.7, "spread": 0.05}}}, "not both"),
 ])
 def test_bad_specs_are_one_line_errors(data, message):
     with pytest.raises(HilError, match=message):
@@ -142,6 +149,11 @@ def test_cli_bad_spec_exit_2(tmp_path, capsys):
     assert main(["sweep", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[0].startswith("hil: error: sweep spec not found") and "not valid TOML" in err[1]
+
+
+def test_resume_and_force_together_are_refused(capsys):
+    assert main(["sweep", str(SMALL), "--resume", "--force", "--dry-run"]) == 2
+    assert "give one" in capsys.readouterr().err
 
 
 def test_dry_run_lists_points(capsys):

@@ -32,6 +32,8 @@ def cmd_sweep(args) -> int:
     out = Path(args.output) if args.output else Path(Path(args.spec).stem + ".parquet")
     if out.suffix.lower() != ".parquet":
         raise HilError(f"-o {out}: the results are Parquet; name the file *.parquet")
+    if args.resume and args.force:
+        raise HilError("--resume keeps the results in the file and --force replaces them: give one")
     if args.workers is not None and args.workers < 1:
         raise HilError("--workers must be >= 1")
     if args.scheduler and args.workers is not None:

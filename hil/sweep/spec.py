@@ -361,6 +361,9 @@ def spec_from_dict(data: dict, name: str = "sweep", where: str = "spec") -> Spec
     unknown = set(data) - {"sweep", "base", "grid", "random"}
     if unknown:
         raise HilError(f"{where}: unknown table(s) {', '.join(sorted(unknown))} (sweep, base, grid, random)")
+    if not data:
+        raise HilError(f"{where}: the spec is empty: give at least one of [base], [grid], [random] "
+                       "(see examples/sweep-small.toml)")
     spec = _sweep_table(dict(data.get("sweep", {})), name, where)
     base = data.get("base", {})
     check_inputs(base, f"{where}: [base]")
@@ -386,7 +389,12 @@ def spec_from_dict(data: dict, name: str = "sweep", where: str = "spec") -> Spec
 
 def _sweep_table(sw: dict, name: str, where: str) -> Spec:
     """[sweep]: the spec's name (default: the file's), its seed and the per-run limits."""
-    spec = Spec(name=str(sw.pop("name", name)))
+    given = sw.pop("name", name)
+    if not isinstance(given, str) or not given.strip() or len(given) > 100 or any(
+            c in given for c in "/\\") or not given.isprintable():
+        raise HilError(f"{where}: [sweep] name must be a short text without / or \\ (it names the results), "
+                       f"not {given!r}")
+    spec = Spec(name=given)
     if "seed" in sw:
         seed = sw.pop("seed")
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
@@ -464,6 +472,10 @@ def _random_axis(name: str, d, where: str) -> RandomAxis:
     if d:
         raise HilError(f"{where}: {name}: unknown key(s) {', '.join(sorted(d))} "
                        "(low, high, nominal, spread, distribution)")
+    if dist == "uniform" and ({"low", "high"} & set(vals)) and ({"nominal", "spread"} & set(vals)):
+        raise HilError(f"{where}: {name}: a uniform axis is low and high, or nominal and spread, not both")
+    if "spread" in vals and not vals["spread"] > 0:
+        raise HilError(f"{where}: {name}.spread must be > 0 (a fraction of the nominal), not {vals['spread']:g}")
     if dist == "uniform":
         if "nominal" in vals and "spread" in vals and "low" not in vals and "high" not in vals:
             half = abs(vals["spread"] * vals["nominal"])
