@@ -248,3 +248,15 @@ def test_a_node_process_killed_during_start_up_ends_the_run_promptly():
     lines = [ln for ln in err.strip().splitlines() if ln.startswith("hil")]
     assert len(lines) == 1 and "'sim-ecu'" in lines[0] and "SIGKILL" in lines[0], err
     assert waited < 15.0, waited  # the other child ended at once (SIGTERM), not after 30 s
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["run", "--rt-priority", "500", "--duration", "0.05"], "must be an integer in [1, 99]"),
+    (["run", "--cpu", "4096", "--duration", "0.05"], "not a CPU this process may use"),
+    (["run", "--no-rt", "--cpu", "0", "--duration", "0.05"], "--cpu or --no-rt"),
+])
+def test_realtime_options_are_checked_in_a_lockstep_run_too(argv, says, capsys):
+    """A lockstep run has no use for them, but took any value silently before."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err

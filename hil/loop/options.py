@@ -194,6 +194,7 @@ def config_from_args(args):
         if profile not in (None, "yric-fd"):
             raise HilError(f"--fd selects profile yric-fd; it cannot be combined with --profile {profile}")
         profile = "yric-fd"
+    policy = policy_from_args(args) if hasattr(args, "rt_priority") else None
     return RunConfig(scenario=args.scenario, speed_kmh=args.speed, mu=args.mu, controller=args.controller,
                      bus_opts=bus_opts, scenario_overrides=overrides,
                      bus=args.bus if args.bus is not None else "local", bitrate=args.bitrate, data_bitrate=getattr(args, "data_bitrate", None),
@@ -205,4 +206,5 @@ def config_from_args(args):
                      state=getattr(args, "state", "truth"), sensors=getattr(args, "sensors", None),
                      sensor_seed=getattr(args, "sensor_seed", 0),
                      imu_bias=tuple(getattr(args, "imu_bias", None) or (0.0, 0.0, 0.0, 0.0)),
-                     realtime=policy_from_args(args) if args.mode == "realtime" else None)
+                     # checked in either mode (a lockstep run has no use for it, but a bad value is a mistake)
+                     realtime=policy if args.mode == "realtime" else None)

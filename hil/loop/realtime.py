@@ -265,7 +265,9 @@ def add_realtime_arguments(p, what: str = "the loop") -> None:
     p.add_argument("--no-rt", action="store_true",
                    help=f"no real-time treatment of {what} (default: SCHED_FIFO where permitted, memory "
                         "locked, garbage collector kept out of the tick; one line says what was had)")
-    p.add_argument("--rt-priority", type=int, default=DEFAULT_PRIORITY, metavar="N",
+    from hil.validate import flag
+
+    p.add_argument("--rt-priority", type=flag(1, 99, integer=True), default=DEFAULT_PRIORITY, metavar="N",
                    help=f"SCHED_FIFO priority of {what}'s thread, 1..99 (default {DEFAULT_PRIORITY})")
     p.add_argument("--cpu", type=int, default=None, metavar="N", help=f"pin {what}'s thread to CPU N")
 
