@@ -260,3 +260,23 @@ def test_realtime_options_are_checked_in_a_lockstep_run_too(argv, says, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0], err
+
+
+def test_unclear_messages_now_say_what_is_wrong(tmp_path, capsys):
+    """Each said something beside the point before: 'DBC file not found' for a directory,
+    'unpack requires a buffer of 72 bytes' for an empty BLF, '----scenario', 'expected one
+    argument' for a negative list value."""
+    (tmp_path / "d").mkdir()
+    (tmp_path / "s.json").mkdir()
+    (tmp_path / "e.blf").write_bytes(b"")
+    log = tmp_path / "x.log"
+    assert main(["run", "--duration", "0.05", "--log", str(log)]) == 0
+    capsys.readouterr()
+    for argv, says in ((["decode", "--dbc", str(tmp_path / "d"), str(log)], "is a directory; give a .dbc file"),
+                       (["run", "--scenario", str(tmp_path / "s.json")], "is a directory; give a .json or .toml"),
+                       (["decode", str(tmp_path / "e.blf")], "the file is empty (0 bytes)"),
+                       (["compare", "--scenario", "bogus"], "error: --scenario: 'bogus' is not one of"),
+                       (["phase-plane", "--mu", "-1,0.5"], "is written --option=VALUE")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], (argv, err)

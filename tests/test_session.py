@@ -66,8 +66,10 @@ def test_a_child_that_would_resolve_other_periods_refuses():
     d["periods"]["controller_period_s"] = 0.005
     with pytest.raises(HilError, match="differ"):
         Session.from_json(json.dumps(d))
-    with pytest.raises(HilError, match="bad session JSON"):
+    with pytest.raises(HilError, match="not a session"):  # a scenario file given as the session: 'config' before
         Session.from_json("{}")
+    with pytest.raises(HilError, match="bad session JSON"):
+        Session.from_json("{not json")
 
 
 def test_can_fd_session_carries_its_protocol_period_and_bus_options_to_a_child():

@@ -34,6 +34,9 @@ class ArgumentParser(argparse.ArgumentParser):
     the usage text; the subcommands' parsers are of this class too."""
 
     def error(self, message: str):
+        if message.endswith("expected one argument"):
+            # argparse reads a value such as -1,0.5 as an option
+            message += " (a value that starts with '-' is written --option=VALUE)"
         raise UsageError(f"{message} (see `{self.prog} --help`)")
 
 

@@ -180,7 +180,7 @@ def run_compare(maneuvers, cases, duration=None, workers=None, scheduler=None, o
 def cmd_compare(args) -> int:
     from hil.report.paper import CASES
 
-    maneuvers = _parse_list(args.scenario, ("dlc", "sine", "sine-implied", "fishhook"), "--scenario")
+    maneuvers = _parse_list(args.scenario, ("dlc", "sine", "sine-implied", "fishhook"), "scenario")
     cases = _parse_list(args.cases, tuple(CASES), "cases", int)
     if args.workers is not None and args.workers < 1:
         raise HilError("--workers must be >= 1")

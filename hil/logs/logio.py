@@ -564,6 +564,12 @@ def _read_lines(fh, reader_cls, fmt: str, stats: LogReadStats, where: str) -> It
 
 def _read_binary(p: Path, reader_cls, stats: LogReadStats) -> Iterator[can.Message]:
     try:
+        empty = p.stat().st_size == 0
+    except OSError:
+        empty = False
+    if empty:  # python-can's readers say "unpack requires a buffer of 72 bytes"
+        raise HilError(f"cannot read log {p}: the file is empty (0 bytes)")
+    try:
         reader = reader_cls(str(p))
     except Exception as exc:  # a file that is not of this format at all
         raise HilError(f"cannot read log {p}: {' '.join(str(exc).split()) or type(exc).__name__}") from None

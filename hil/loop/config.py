@@ -98,7 +98,8 @@ class RunConfig:
         (`validate_against`) follows once `hil.loop.session.resolve` has it."""
         if is_scenario_file(self.scenario):
             if not Path(self.scenario).is_file():
-                raise HilError(f"scenario file not found: {self.scenario}")
+                raise HilError(f"scenario {self.scenario} is a directory; give a .json or .toml file"
+                               if Path(self.scenario).is_dir() else f"scenario file not found: {self.scenario}")
             validate.load_scenario(self.scenario)  # every field checked before anything runs
         elif self.scenario not in SCENARIOS:
             raise HilError(f"unknown scenario {self.scenario!r} (choose from {', '.join(SCENARIOS)}, "

@@ -70,6 +70,9 @@ class Session:
         """The session a parent resolved; the periods resolved here must be the parent's."""
         try:
             d = json.loads(text)
+            if not isinstance(d, dict) or not {"config", "params", "periods"} <= set(d):
+                raise HilError("not a session: a session is what `hil run --processes` hands its node "
+                               "processes (keys config, params, periods), not a scenario or other JSON")
             fields = dict(d["config"])
             fields["inject"] = tuple(fields.get("inject") or ())
             fields["scenario_overrides"] = tuple(fields.get("scenario_overrides") or ())

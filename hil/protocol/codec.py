@@ -103,7 +103,7 @@ def load_dbc(path: str | Path | None = None, strict: bool = True) -> cantools.da
         path = dbc.dbc_path()
     p = Path(path)
     if not p.is_file():
-        raise HilError(f"DBC file not found: {p}")
+        raise HilError(f"DBC {p} is a directory; give a .dbc file" if p.is_dir() else f"DBC file not found: {p}")
     try:
         st = p.stat()
         key = (str(p.resolve()), st.st_size, st.st_mtime_ns, strict)
