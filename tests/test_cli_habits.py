@@ -535,3 +535,13 @@ def test_run_and_replay_describe_the_controller_flags_identically(flag):
 
     samples = ["0", "0.5", "1", "2", "4", "20", "50", "1000", "-1", "nan", "inf", "x", "ltr_max=0.5"]
     assert [outcome(run, v) for v in samples] == [outcome(replay, v) for v in samples]
+
+
+def test_a_log_name_of_no_known_format_fails_before_the_buses_open(tmp_path):
+    """One line: the format was checked after the buses were open, and python-can added
+    'LocalBus was not properly shut down' to the error."""
+    r = hil("run", "--duration", "0.05", "--log", tmp_path / "x.unknownext")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"hil: error: {tmp_path / 'x.unknownext'}: unknown log format '.unknownext'; use one of "
+        ".asc .blf .csv .db .log .mf4 .trc"]

@@ -58,6 +58,14 @@ def _check_format(path: Path, fmt: str, gz: bool) -> None:
         raise HilError(f"{path}: .mf4 needs asammdf (pip install 'yric-hil[mf4]')")
 
 
+def check_log_format(path: str | Path) -> None:
+    """A one-line HilError unless a log can be written at `path` in a format its suffix names
+    (checked before a run opens its buses, so that a bad name fails before anything starts)."""
+    p = Path(path)
+    fmt, gz = log_format(p)
+    _check_format(p, fmt, gz)
+
+
 ROTATING_FORMATS = (".asc", ".blf", ".csv", ".log")  # python-can's SizedRotatingLogger writes these
 
 

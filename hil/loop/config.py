@@ -116,6 +116,10 @@ class RunConfig:
             raise HilError("--imu-bias needs four finite numbers: YAW_DPS,ROLL_DPS,AX_MPS2,AY_MPS2")
         if any(float(b) != 0.0 for b in self.imu_bias) and self.sensor_kind == "ideal":
             raise HilError("--imu-bias needs the modelled sensors (not --sensors ideal)")
+        if self.log:
+            from hil.logs.logio import check_log_format
+
+            check_log_format(self.log)  # before any bus is opened
         validate.run_config(self)  # every number by the flags' rules (finite, in range)
         if not (math.isfinite(self.speed_kmh) and 5.0 <= self.speed_kmh <= 150.0):
             raise HilError(f"--speed {self.speed_kmh:g} km/h is outside 5..150 km/h")
