@@ -280,3 +280,20 @@ def test_unclear_messages_now_say_what_is_wrong(tmp_path, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and says in err[0], (argv, err)
+
+
+def test_replay_of_a_cut_log_reports_no_spurious_difference(tmp_path, capsys):
+    """A log cut mid-line: the step the cut went through lacks some of its command frames, which
+    was reported as a difference (with the hint about the run's controller settings). Now that
+    step is left out, no difference is found, and the run says the log is partial (exit 1)."""
+    log = tmp_path / "r.log"
+    assert main(["run", "--duration", "0.3", "--log", str(log)]) == 0
+    raw = log.read_bytes()
+    cut = tmp_path / "cut.log"
+    cut.write_bytes(raw[: len(raw) // 2])
+    capsys.readouterr()
+    assert main(["replay", str(cut)]) == 1
+    out = capsys.readouterr().out
+    assert ": 0 difference(s) from the commands in the log; the log is partial" in out, out
+    assert "controller settings" not in out
+    assert main(["replay", str(log)]) == 0

@@ -82,10 +82,11 @@ def compared_signals(port) -> dict[str, tuple[str, ...]]:
 
 def replay_offline(path: str, controller: str, tolerance: float, max_report: int,
                    profile: str | None = None, state: str = "auto", run_options: dict | None = None
-                   ) -> tuple[int, int, list[str], str]:
+                   ) -> tuple[int, int, list[str], str, bool]:
     """Replay the log at `path` through a fresh `controller` and compare its commands with the
     logged ones: (steps replayed, differences, the first `max_report` report lines, the state
-    source replayed on). Its steps: the profile's own protocol, the state source (`state` "auto":
+    source replayed on, the log was partial: then the step the damage cut into is not compared
+    either). Its steps: the profile's own protocol, the state source (`state` "auto":
     `logged_state`, the one place it is decided), what is compared, the node fed from the log,
     the comparison. `run_options`: the run's controller settings as `RunConfig` fields (tick,
     controller_period, horizon, mpc_dt, controller_options, delay_compensation;
@@ -109,11 +110,16 @@ def replay_offline(path: str, controller: str, tolerance: float, max_report: int
     for k, m in feed.sent:
         if m.arbitration_id in tx_ids:
             ours.setdefault(k, []).append(m)
+    if partial and feed.logged:
+        # the step the damage cut into may lack some of its command frames: compared up to the one before
+        last = max(feed.logged)
+        feed.logged.pop(last, None)
+        ours.pop(last, None)
     diffs, report = _differences(feed.logged, ours, codec, compared, tolerance, max_report)
     if partial:
-        diffs += 1  # a partial log: never a clean replay
-        report.append(f"{path}: the log is truncated or garbled; steps after the damage were not compared")
-    return steps, diffs, report, state
+        report.append(f"{path}: the log is partial (truncated or garbled): the steps it lacks were not compared, "
+                      "nor the last step it holds (a cut may have taken some of its frames)")
+    return steps, diffs, report, state, partial
 
 
 ESTIMATE_WINDOW_CYCLES = 100  # CTRL_EST_STATE cycles looked at by `logged_state` (1 s at the DBC's 10 ms)
@@ -284,17 +290,17 @@ def cmd_replay(args) -> int:
             raise HilError(f"{what} is for playback onto a bus: give --bus SPEC (or -i/-c); without one the "
                            "controller is re-run offline")
     profile = "yric-fd" if args.fd else None
-    steps, diffs, report, state = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
+    steps, diffs, report, state, partial = replay_offline(args.log, args.controller, args.tolerance, args.max_report,
                                                  profile, state=args.state,
                                           run_options=controller_settings(args, profile))
     for line in report:
         print(line)
     print(f"{steps} steps replayed with a fresh '{args.controller}' controller on {state} states: {diffs} "
-          f"difference(s) from the commands in the log")
+          f"difference(s) from the commands in the log" + ("; the log is partial" if partial else ""))
     if diffs:
         print("(a replay reproduces the log only with the run's own controller settings: --controller, "
               "--controller-period, --controller-option, --horizon, --tick, --fd as given to `hil run`)")
-    return 1 if diffs else 0
+    return 1 if diffs or partial else 0
 
 
 def add_subparser(sub) -> None:
