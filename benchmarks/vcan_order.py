@@ -22,31 +22,20 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
-import socket
 import struct
 import sys
 import time
 
-FMT = "=IB3x8s"  # struct can_frame: can_id, len, padding, data
+from _vcan import FMT, busy, cpus_or_exit, frame, raw_socket
+
 A_ID, B_ID, END_ID = 0x5A0, 0x5A1, 0x5A2
-
-
-def _socket(channel: str) -> socket.socket:
-    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
-    s.bind((channel,))
-    return s
-
-
-def _frame(can_id: int, i: int) -> bytes:
-    return struct.pack(FMT, can_id, 4, i.to_bytes(4, "little") + bytes(4))
 
 
 def _receiver(channel: str, ready, out) -> None:
     """Counts (B(i) read before A(i), A(i) never read though B(i) was, frames read). A B read
     first waits for its A: only an A that comes after it makes the pair reordered; one that
     never comes is a dropped frame, counted apart."""
-    s = _socket(channel)
+    s = raw_socket(channel, 8 << 20)
     ready.set()
     seen_a: set[int] = set()
     b_first: set[int] = set()
@@ -70,14 +59,9 @@ def _receiver(channel: str, ready, out) -> None:
 
 
 def _sink(channel: str) -> None:
-    s = _socket(channel)
+    s = raw_socket(channel, 8 << 20)
     while True:
         s.recv(16)
-
-
-def _busy() -> None:
-    while True:
-        pass
 
 
 def run(channel: str, pairs: int, how: str, cpus: list[int]) -> tuple[int, int, int]:
@@ -85,7 +69,7 @@ def run(channel: str, pairs: int, how: str, cpus: list[int]) -> tuple[int, int, 
     rx = mp.Process(target=_receiver, args=(channel, ready, out), daemon=True)
     rx.start()
     ready.wait(10)
-    s = _socket(channel)
+    s = raw_socket(channel, 8 << 20)
     allowed = os.sched_getaffinity(0)
     try:
         if how == "same":
@@ -93,16 +77,16 @@ def run(channel: str, pairs: int, how: str, cpus: list[int]) -> tuple[int, int, 
         for i in range(pairs):
             if how == "moved":
                 os.sched_setaffinity(0, {cpus[i % 2]})
-            s.send(_frame(A_ID, i))
+            s.send(frame(A_ID, i))
             if how == "moved":
                 os.sched_setaffinity(0, {cpus[(i + 1) % 2]})
-            s.send(_frame(B_ID, i))
+            s.send(frame(B_ID, i))
             if i % 64 == 63:
                 time.sleep(0)  # let the receiver keep up
     finally:
         os.sched_setaffinity(0, allowed)
     time.sleep(0.2)
-    s.send(_frame(END_ID, 0))
+    s.send(frame(END_ID, 0))
     early, lost_a, got = out.get(timeout=60)
     rx.join(5)
     s.close()
@@ -117,12 +101,8 @@ def main() -> int:
     ap.add_argument("--sinks", type=int, default=6, help="processes reading every frame beside the receiver")
     ap.add_argument("--ways", default="same,moved,free", help="which ways of sending, in turn")
     args = ap.parse_args()
-    if not hasattr(socket, "AF_CAN"):
-        sys.exit("vcan_order: this kernel has no CAN sockets (run it under .ci/vcan-vm)")
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        sys.exit("vcan_order: needs two CPUs or more")
-    hogs = [mp.Process(target=_busy, daemon=True) for _ in range(args.busy)]
+    cpus = cpus_or_exit("vcan_order")
+    hogs = [mp.Process(target=busy, daemon=True) for _ in range(args.busy)]
     hogs += [mp.Process(target=_sink, args=(args.channel,), daemon=True) for _ in range(args.sinks)]
     for h in hogs:
         h.start()

@@ -22,41 +22,18 @@ import argparse
 import multiprocessing as mp
 import os
 import select
-import socket
-import struct
 import sys
 import time
 
-FMT = "=IB3x8s"  # struct can_frame
+from _vcan import busy, cpus_or_exit, frame, parse, raw_socket
+
 SYNC_ID, ANSWER_ID, END_ID = 0x5B0, 0x5B1, 0x5B2
-
-
-def _socket(channel: str, ids=None) -> socket.socket:
-    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    try:  # past net.core.rmem_max (root): a watcher that falls behind must not drop frames
-        s.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 16 << 20)
-    except OSError:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 << 20)
-    if ids:
-        flt = b"".join(struct.pack("=II", i, 0x7FF) for i in ids)
-        s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, flt)
-    s.bind((channel,))
-    return s
-
-
-def _frame(can_id: int, i: int) -> bytes:
-    return struct.pack(FMT, can_id, 4, i.to_bytes(4, "little") + bytes(4))
-
-
-def _parse(raw: bytes) -> tuple[int, int]:
-    can_id, _, data = struct.unpack(FMT, raw)
-    return can_id, int.from_bytes(data[:4], "little")
 
 
 def _watchers(channel: str, n: int, rounds: int, ready, out) -> None:
     """Per socket: an ANSWER(i) read before SYNC(i) waits for it; a SYNC(i) that then comes is a
     reordered pair, one that never comes a dropped frame (counted apart: not the same thing)."""
-    socks = [_socket(channel, (SYNC_ID, ANSWER_ID, END_ID)) for _ in range(n)]
+    socks = [raw_socket(channel, 16 << 20, True, (SYNC_ID, ANSWER_ID, END_ID)) for _ in range(n)]
     ready.set()
     synced = [set() for _ in socks]
     waiting = [set() for _ in socks]  # answers read before their SYNC
@@ -70,7 +47,7 @@ def _watchers(channel: str, n: int, rounds: int, ready, out) -> None:
             break
         for s in r:
             j = index[s.fileno()]
-            can_id, i = _parse(s.recv(16))
+            can_id, i = parse(s.recv(16))
             if can_id == SYNC_ID:
                 synced[j].add(i)
                 if i in waiting[j]:
@@ -88,18 +65,13 @@ def _watchers(channel: str, n: int, rounds: int, ready, out) -> None:
 
 def _node(channel: str, cpu: int, ready) -> None:
     os.sched_setaffinity(0, {cpu})
-    s = _socket(channel, (SYNC_ID, END_ID))
+    s = raw_socket(channel, 16 << 20, True, (SYNC_ID, END_ID))
     ready.set()
     while True:
-        can_id, i = _parse(s.recv(16))
+        can_id, i = parse(s.recv(16))
         if can_id == END_ID:
             return
-        s.send(_frame(ANSWER_ID, i))
-
-
-def _busy() -> None:
-    while True:
-        pass
+        s.send(frame(ANSWER_ID, i))
 
 
 def main() -> int:
@@ -110,12 +82,8 @@ def main() -> int:
     ap.add_argument("--busy", type=int, default=0)
     ap.add_argument("--same-cpu", action="store_true")
     args = ap.parse_args()
-    if not hasattr(socket, "AF_CAN"):
-        sys.exit("vcan_race: this kernel has no CAN sockets (run it under .ci/vcan-vm)")
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        sys.exit("vcan_race: needs two CPUs or more")
-    hogs = [mp.Process(target=_busy, daemon=True) for _ in range(args.busy)]
+    cpus = cpus_or_exit("vcan_race")
+    hogs = [mp.Process(target=busy, daemon=True) for _ in range(args.busy)]
     for h in hogs:
         h.start()
     try:
@@ -129,14 +97,14 @@ def main() -> int:
         nd.start()  # opened after the watchers: it gets each SYNC before them
         n_ready.wait(30)
         os.sched_setaffinity(0, {master_cpu})
-        s = _socket(args.channel, (ANSWER_ID,))
+        s = raw_socket(args.channel, 16 << 20, True, (ANSWER_ID,))
         t0 = time.perf_counter()
         for i in range(args.rounds):
-            s.send(_frame(SYNC_ID, i))
-            while _parse(s.recv(16)) != (ANSWER_ID, i):
+            s.send(frame(SYNC_ID, i))
+            while parse(s.recv(16)) != (ANSWER_ID, i):
                 pass
         wall = time.perf_counter() - t0
-        s.send(_frame(END_ID, 0))
+        s.send(frame(END_ID, 0))
         early, sockets, lost = out.get(timeout=60)
         nd.join(5)
         w.join(5)
