@@ -297,3 +297,13 @@ def test_replay_of_a_cut_log_reports_no_spurious_difference(tmp_path, capsys):
     assert ": 0 difference(s) from the commands in the log; the log is partial" in out, out
     assert "controller settings" not in out
     assert main(["replay", str(log)]) == 0
+
+
+def test_no_timed_controller_step_is_said_not_printed_as_nan():
+    """After a `--processes` node was killed no controller step may be timed: the summary said
+    'controller step median nan ms'."""
+    from hil.cli.run import _step_times
+    from hil.loop.runner import step_time_summary
+
+    assert _step_times(step_time_summary([])) == "times: none (no controller step was timed)"
+    assert _step_times(step_time_summary([0.001, 0.003])) == "median 2.000 ms, p99 3.000 ms, max 3.000 ms"

@@ -31,6 +31,14 @@ METRIC_ROWS = (
 )
 
 
+
+def _step_times(st: dict) -> str:
+    """'median .. ms, p99 .. ms, max .. ms', or what was timed when nothing was (no step reached
+    the controller: a node process stopped, a run cut short), where NaN was printed."""
+    if not all(math.isfinite(st[k]) for k in ("median", "p99", "max")):
+        return "times: none (no controller step was timed)"
+    return f"median {st['median']:.3f} ms, p99 {st['p99']:.3f} ms, max {st['max']:.3f} ms"
+
 def format_metrics(result, bus_from: str | None = None) -> str:
     """The run's summary as `hil run` prints it, line by line in the printed order (the run, the
     metrics, the bus, the controller, real time); long because it is that flat list of lines:
@@ -74,12 +82,9 @@ def format_metrics(result, bus_from: str | None = None) -> str:
     if t.get("planned_s") is not None and t["sim_s"] < t["planned_s"] - 1e-9:
         lines.append(f"  stopped early: simulated {t['sim_s']:.3f} s of the planned {t['planned_s']:.2f} s")
     lines.append(f"  simulated {t['sim_s']:.2f} s in {t['wall_s']:.2f} s wall "
-                 f"({t['realtime_factor']:.2f}x real time); controller step median {st['median']:.3f} ms, "
-                 f"p99 {st['p99']:.3f} ms, max {st['max']:.3f} ms")
+                 f"({t['realtime_factor']:.2f}x real time); controller step " + _step_times(st))
     if "estimator_step_ms" in t:
-        es = t["estimator_step_ms"]
-        lines.append(f"  estimator step (in the controller step) median {es['median']:.3f} ms, p99 {es['p99']:.3f} ms, "
-                     f"max {es['max']:.3f} ms")
+        lines.append("  estimator step (in the controller step) " + _step_times(t["estimator_step_ms"]))
     cs = result.can_stats
     lines.append(f"  CAN: {cs['frames']} frames, {cs['e2e_rejected']} E2E rejections, "
                  f"{cs['deadline_misses']} deadline misses")
