@@ -33,12 +33,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pathlib import Path
+
 import numpy as np
 
+from controller.compiled import load_extension, pure_python
 from controller.params import G, Params
 from controller.types import VehicleState
 
 Quad = tuple[float, float, float, float]
+
+# `LateralEKF.forces` compiled (controller/_ekf_forces.c, built by setup.py where a C compiler is):
+# the same results bit for bit; else the Python method alone
+_ekf_forces = load_extension("controller._ekf_forces", Path(__file__).with_name("_ekf_forces.c"),
+                             "the estimator's tyre forces run in Python (the same results, slower)")
 
 
 @dataclass(frozen=True)
@@ -307,6 +315,7 @@ class LateralEKF:
         self._I = np.eye(5)
         self._H = np.zeros((2, 5))
         self._H[0, 1] = self._H[0, 3] = self._H[1, 4] = 1.0
+        self._forces = compiled_forces(self)
 
     def forces(self, vy: float, r: float, mu: float, vx: float, delta: float, fz, fx) -> tuple:
         """Sum of the body-frame lateral forces, yaw moment, front and rear axle lateral forces,
@@ -363,7 +372,7 @@ class LateralEKF:
         msh = v.ms * v.hs
         m, iz = v.m, v.iz
         # predict (forward Euler) with the analytic Jacobian of the tyre forces
-        fy, mz, fyf, fyr, gfy, gmz = self.forces(x[0], x[1], x[2], vx, delta, fz, fx)
+        fy, mz, fyf, fyr, gfy, gmz = self._forces(x[0], x[1], x[2], vx, delta, fz, fx)
         F = np.eye(5)
         F[0, 0] += dt * gfy[0] / m
         F[0, 1] += dt * (gfy[1] / m - vx)
@@ -400,6 +409,26 @@ class LateralEKF:
         x[2] = min(max(x[2], cfg.mu_min), cfg.mu_max)
         self.fy_axles = (fyf, fyr)
         self.fy_body = fy_pred
+
+
+def compiled_forces(ekf: LateralEKF):
+    """The compiled twin of `ekf.forces` (its tyres' and wheel positions' constants bound), or
+    the method itself where the extension is not built or YRIC_PURE_PYTHON=1. The same results
+    bit for bit (tests/test_ekf_compiled.py); it hands to the method what Python would raise or
+    warn on (a friction of zero) and a result that is not finite."""
+    if _ekf_forces is None or pure_python():
+        return ekf.forces
+    t = ekf.tyres
+    values = {"fnom": t.fnom, "cy": t.cy, "ey": t.ey, "cx": t.cx, "pdy2": t.pdy2, "pdx2": t.pdx2,
+              "has_pky2": 1.0 if t.pky2 else 0.0, "pky2": t.pky2 or 0.0, "s0": t.s0,
+              "ux_peak": t.ux_peak, "uy_peak": t.uy_peak}
+    for i in range(4):
+        values[f"fz0_{i}"], values[f"c_per_fz_{i}"] = t.fz0[i], t.c_per_fz[i]
+        values[f"x_{i}"], values[f"y_{i}"] = ekf.pos[i]
+    names = _ekf_forces.fields()
+    if sorted(names) != sorted(values):  # an extension built from another version
+        return ekf.forces
+    return _ekf_forces.forces(tuple(float(values[n]) for n in names), ekf.forces)
 
 
 class StateEstimator:

@@ -30,35 +30,18 @@ LTR = (Fz_right - Fz_left) / (Fz_right + Fz_left). Wheel order FL, FR, RL, RR.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from controller.compiled import load_extension, pure_python
 from controller.params import G, Params
 from sim_ecu.tyre import cornering_stiffness_per_fz, magic_formula_peak_input, nominal_load
 
-try:  # the derivative compiled (sim_ecu/_plant_deriv.c, built by setup.py where a C compiler is)
-    from sim_ecu import _plant_deriv
-except ImportError:  # not built: the Python derivative, the same results bit for bit
-    _plant_deriv = None
-
-
-def _stale_extension(ext) -> bool:
-    """True when the C source beside this module (a source tree: an install has none) is not the
-    one the extension was built from, e.g. an editable install after a pull changed it."""
-    src = Path(__file__).with_name("_plant_deriv.c")
-    if not src.is_file():
-        return False
-    return hashlib.sha256(src.read_bytes()).hexdigest() != getattr(ext, "source_sha256", "")
-
-
-if _plant_deriv is not None and _stale_extension(_plant_deriv):
-    warnings.warn("sim_ecu/_plant_deriv.c changed since its extension was built: the plant runs its Python "
-                  "derivative (the same results, slower); rebuild with pip install -e .", stacklevel=1)
-    _plant_deriv = None
+# the derivative compiled (sim_ecu/_plant_deriv.c, built by setup.py where a C compiler is); else
+# the Python derivative, the same results bit for bit
+_plant_deriv = load_extension("sim_ecu._plant_deriv", Path(__file__).with_name("_plant_deriv.c"),
+                              "the plant runs its Python derivative (the same results, slower)")
 
 Quad = tuple[float, float, float, float]
 
@@ -623,7 +606,7 @@ def compiled_derivative(k: _PlantConstants, deriv):
     itself where it is not built or YRIC_PURE_PYTHON=1. The same signature and the same results
     bit for bit (tests/test_plant_compiled.py); it hands to `deriv` what it does not compute
     itself (friction brakes, `detail`, a result that is not finite)."""
-    if _plant_deriv is None or os.environ.get("YRIC_PURE_PYTHON") == "1":
+    if _plant_deriv is None or pure_python():
         return deriv
     names = _plant_deriv.fields()
     if sorted(names) != sorted(f.name for f in fields(k)):  # an extension built from another version
