@@ -47,6 +47,11 @@ def runner(tree: str):
     return cfg, mod.run
 
 
+def has_estimator(tree: str) -> bool:
+    """The tree's closed loop can run on estimated states (controller/estimator.py exists)."""
+    return (Path(tree) / "controller" / "estimator.py").exists()
+
+
 def codec(tree: str):
     """The tree's codec module (`hil.protocol.codec`, or `hil.codec` before the layout move)."""
     return module(tree, "hil.protocol.codec", "hil.codec")

@@ -4,6 +4,7 @@ percentiles as `hil perf --controller-only` measures them (T = 1 ms, Np 50, Nc 1
 the states of a recorded double lane change).
 
     python benchmarks/loop_ab.py --tree BASE --tree . [--repeat 5] [--duration S] [--instructions]
+                                 [--state estimated]
 
 Every measurement is a child process (`python loop_ab.py workload TREE MODE ...`, the tree first
 on sys.path, as `benchmarks/codec_instructions.py` does), and the trees take turns in every
@@ -18,7 +19,8 @@ and at 0.1 s, the difference over the steps between.
 
 The controller's states are recorded once (by the first tree, 8099 steps at 1 ms, as
 `hil perf`) and pickled in the temporary directory (`yric-loop-ab-states.pkl`; delete it to
-record anew), so both trees time the same inputs. Each tree's layout (today's `hil/loop`, or
+record anew), so both trees time the same inputs. The loops are truth-fed in every tree, as the
+baselines' were; `--state estimated` runs them on the state estimator (trees that have one). Each tree's layout (today's `hil/loop`, or
 the flat `hil/` before it) is told by its files, and a run checks that its runner came from its
 tree. `--json FILE` is written after every repeat; `--report FILE` prints its table.
 """
@@ -52,6 +54,11 @@ def _workload(tree: str, mode: str, arg: str) -> None:
         kw = {"duration": duration}
         if mode == "fd":
             kw.update(profile="yric-fd", tick=0.001)
+        state = os.environ.get("LOOP_AB_STATE", "truth")
+        if state != "truth":
+            if not _trees.has_estimator(tree):
+                raise SystemExit(f"{tree}: --state {state}: this tree's loop has no state estimator")
+            kw["state"] = state
         c0 = time.process_time()
         res = run(RunConfig(**kw))
         cpu = time.process_time() - c0
@@ -181,6 +188,10 @@ def main() -> None:
                                                          "0 with --instructions: the counts alone)")
     ap.add_argument("--duration", type=float, default=None, help="simulated s of the closed loops (default: the "
                                                                    "scenario's 8.1 s)")
+    ap.add_argument("--state", choices=("truth", "estimated"), default="truth",
+                    help="what feeds the controller in the closed loops: the plant's states (default, as in "
+                         "every tree) or the estimator on the sensor frames (today's `hil run` default; trees "
+                         "that have it)")
     ap.add_argument("--skip", action="append", default=[], choices=("loop", "fd", "controller"),
                     help="leave a measurement out")
     ap.add_argument("--instructions", action="store_true", help="also count instructions per 2 ms step (valgrind)")
@@ -194,6 +205,7 @@ def main() -> None:
         _report(d["trees"], d["results"], d.get("repeats_done", args.repeat))
         return
     trees = [str(Path(t).resolve()) for t in (args.tree or [str(Path(__file__).resolve().parents[1])])]
+    os.environ["LOOP_AB_STATE"] = args.state  # read by every workload child
     names = [Path(t).name for t in trees]
     dur = "-" if args.duration is None else repr(args.duration)
     results: dict = {t: {"loop": [], "fd": [], "controller": []} for t in trees}
