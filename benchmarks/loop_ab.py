@@ -206,7 +206,6 @@ def main() -> None:
         return
     trees = [str(Path(t).resolve()) for t in (args.tree or [str(Path(__file__).resolve().parents[1])])]
     os.environ["LOOP_AB_STATE"] = args.state  # read by every workload child
-    names = [Path(t).name for t in trees]
     dur = "-" if args.duration is None else repr(args.duration)
     results: dict = {t: {"loop": [], "fd": [], "controller": []} for t in trees}
     if "controller" not in args.skip and not STATES.exists():
