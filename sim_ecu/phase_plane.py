@@ -53,7 +53,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import brentq, root
 
 from controller.params import G, TyreParams, VehicleParams
 from sim_ecu.tyre import axle_lateral_force
@@ -188,6 +187,8 @@ def yaw_equilibrium(vx, delta_f, mu, vehicle: VehicleParams, tyre: TyreParams) -
     Starts from the linear steady state, then (if that does not land on a stable root) from points
     between it and the straight-running state. Raises ValueError if no stable equilibrium exists
     (steering too large for the friction)."""
+    from scipy.optimize import root  # here, not at the top: a quarter second to import, for every `hil` command
+
     b_lin, w_lin = linear_steady_state(vx, delta_f, vehicle)
     fun = lambda z: yaw_rhs(np.asarray(z), vx, delta_f, mu, vehicle, tyre)  # noqa: E731
     for scale in (1.0, 0.5, 0.25, 0.0, 1.5):
@@ -516,6 +517,8 @@ def static_rollover(vehicle: VehicleParams) -> tuple[float, float]:
         ay = (v.bs / 2.0 - v.hs * math.sin(phi)) * G / v.h
         return phi - v.ms * ay * v.hs / k_eff
 
+    from scipy.optimize import brentq
+
     phi = brentq(residual, 0.0, math.pi / 2 - 1e-9, xtol=1e-14)
     return (v.bs / 2.0 - v.hs * math.sin(phi)) * G / v.h, phi
 
@@ -552,6 +555,8 @@ def roll_equilibrium(ay, vehicle: VehicleParams) -> float:
     """Stable equilibrium roll angle of eq. 7's suspension branch: K phi - ms g hs sin(phi) = ms ay hs."""
     v = vehicle
     f = lambda p: v.k_phi * p - v.ms * G * v.hs * math.sin(p) - v.ms * ay * v.hs  # noqa: E731
+    from scipy.optimize import brentq
+
     return brentq(f, -1.0, 1.0, xtol=1e-14)
 
 

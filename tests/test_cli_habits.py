@@ -545,3 +545,18 @@ def test_a_log_name_of_no_known_format_fails_before_the_buses_open(tmp_path):
     assert r.stderr.strip().splitlines() == [
         f"hil: error: {tmp_path / 'x.unknownext'}: unknown log format '.unknownext'; use one of "
         ".asc .blf .csv .db .log .mf4 .trc"]
+
+
+def test_the_command_line_starts_without_the_controller_or_scipy_optimize():
+    """Building `hil`'s parser (every command's start-up, `hil --help` alone) imports neither the
+    controller (OSQP, scipy.sparse) nor scipy.optimize: half a second and 44 MiB of every command
+    before they were kept out. An import check, not a timing: it holds on a busy machine."""
+    code = ("import sys; from hil.cli import build_parser; build_parser(); "
+            "print(' '.join(m for m in ('controller.controller', 'controller.mpc', 'osqp', 'scipy.optimize', "
+            "'scipy.sparse', 'hil.bench.commission', 'hil.nodes.controller_node') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "", f"imported at start-up: {r.stdout.strip()}"
+    # and the commands still find what they need when they run
+    r = hil("bench", "commission", "--help")
+    assert r.returncode == 0 and "default 0.05" in r.stdout, r.stdout

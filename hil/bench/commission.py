@@ -72,14 +72,12 @@ from hil.bench.records import (  # noqa: F401 (re-exported: the record's functio
     STATE_FILE, bus_key, commissioning_refusal, digests, find_pass, load_records, record_path, record_result,
     state_dir)
 from hil.bench.runtime import Bench, BenchConfig, BenchResult
+from hil.bench.commission_defaults import STEP_FRACTION, STEP_S, WHEEL_INERTIA
 from hil.errors import HilError
 from hil.nodes.controller_node import ZERO, ControllerNode
 
-STEP_FRACTION = 0.05  # of the peak torque
-STEP_S = 0.5  # s
 SETTLE_S = 0.2  # s of zero torque before a wheel's first step
 COAST_S = 0.3  # s of zero torque after each step (the speed change is measured to its end)
-WHEEL_INERTIA = 1.2  # kg*m^2, as sim_ecu.vehicle.VehicleParams.wheel_inertia
 TORQUE_TOL = 0.2  # reported torque within +/- 20 % of the commanded
 SPEED_BAND = (0.6, 1.4)  # measured / expected speed change
 STILL_FRACTION = 0.1  # another wheel "stayed still": changed less than this x the expected change

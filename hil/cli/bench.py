@@ -153,7 +153,7 @@ COMMISSION_HELP = ("commission a profile on the bench: each wheel alone, a small
 
 def _add_commission(sub) -> None:
     from hil.buses.bus import add_bus_arguments
-    from hil.bench.commission import STEP_FRACTION, STEP_S, WHEEL_INERTIA
+    from hil.bench.commission_defaults import STEP_FRACTION, STEP_S, WHEEL_INERTIA
 
     p = sub.add_parser("commission", help=COMMISSION_HELP, description=COMMISSION_HELP)
     p.add_argument("--profile", default=None, metavar="PROFILE.toml",
