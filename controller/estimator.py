@@ -222,18 +222,12 @@ class _Tyres:
         return -mu * fz / s * fy_fac * math.sin(self.cy * math.atan(uy - self.ey * (uy - math.atan(uy)))) * sy
 
 
-class _Sym3:
-    """A 3x3 matrix as a dict of (row, column) -> float (indexable as P[i, j])."""
-
-    def __init__(self, a: float, b: float, c: float) -> None:
-        self.m = {(i, j): 0.0 for i in range(3) for j in range(3)}
-        self.m[0, 0], self.m[1, 1], self.m[2, 2] = a, b, c
-
-    def __getitem__(self, ij):
-        return self.m[ij]
-
-    def __setitem__(self, ij, v):
-        self.m[ij] = v
+def _sym3(a: float, b: float, c: float) -> dict:
+    """A 3x3 matrix as a dict of (row, column) -> float, diagonal (a, b, c): indexable as P[i, j]
+    (a plain dict: a method call per element was a third of the roll filter's step)."""
+    m = {(i, j): 0.0 for i in range(3) for j in range(3)}
+    m[0, 0], m[1, 1], m[2, 2] = a, b, c
+    return m
 
 
 class RollFilter:
@@ -245,7 +239,7 @@ class RollFilter:
         self.k, self.c, self.msh, self.ix = v.k_phi, v.c_phi, v.ms * v.hs, v.ix
         self.cfg = cfg
         self.x = [0.0, 0.0, 0.0]
-        self.P = _Sym3(1e-6, 1e-6, cfg.bp_sigma0 ** 2)
+        self.P = _sym3(1e-6, 1e-6, cfg.bp_sigma0 ** 2)
         self.started = False
         self.phi_ddot = 0.0
 
@@ -310,7 +304,9 @@ class LateralEKF:
         self.fy_axles = (0.0, 0.0)
         self.fy_body = 0.0
         self._q_dt = None
-        self._Q = None
+        self._q2 = np.array([cfg.q_vy ** 2, cfg.q_r ** 2, cfg.q_mu ** 2, cfg.q_br ** 2, cfg.q_bay ** 2])
+        self._Q = np.zeros((5, 5))
+        self._q_diag = self._Q.reshape(-1)[::6]  # a view of Q's diagonal
         self._R = np.diag([cfg.r_yaw ** 2, cfg.r_ay ** 2])
         self._I = np.eye(5)
         self._H = np.zeros((2, 5))
@@ -373,7 +369,7 @@ class LateralEKF:
         m, iz = v.m, v.iz
         # predict (forward Euler) with the analytic Jacobian of the tyre forces
         fy, mz, fyf, fyr, gfy, gmz = self._forces(x[0], x[1], x[2], vx, delta, fz, fx)
-        F = np.eye(5)
+        F = self._I.copy()  # = np.eye(5)
         F[0, 0] += dt * gfy[0] / m
         F[0, 1] += dt * (gfy[1] / m - vx)
         F[0, 2] += dt * gfy[2] / m
@@ -385,10 +381,9 @@ class LateralEKF:
         x0, x1 = x[0], x[1]
         x[0] += dt * dvy
         x[1] += dt * dr
-        if dt != self._q_dt:
+        if dt != self._q_dt:  # Q = diag(q^2 dt), written into its diagonal (dt moves in its last bits)
             self._q_dt = dt
-            self._Q = np.diag([cfg.q_vy ** 2 * dt, cfg.q_r ** 2 * dt, cfg.q_mu ** 2 * dt, cfg.q_br ** 2 * dt,
-                               cfg.q_bay ** 2 * dt])
+            np.multiply(self._q2, dt, out=self._q_diag)
         P[:] = F @ P @ F.T + self._Q
         # update: z = [r_m, ay_m], h = [r + b_r, (sum Fy + ms hs phi'')/m + g sin(phi) + b_ay]; the
         # force at the predicted state from its linearisation (mu is not moved by the prediction)
