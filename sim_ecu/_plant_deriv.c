@@ -18,7 +18,11 @@
  * f(vx, vy, r, q, qd, w0, w1, w2, w3, u, detail=None) -> its 19-tuple. It computes here what it
  * can (no friction brakes in u, a finite result) and hands the rest to `fallback`,
  * the Python `deriv` of the same constants. constants: the `_PlantConstants` values in the order
- * of `fields()`; g: the gravity of the Python module. */
+ * of `fields()`; g: the gravity of the Python module.
+ *
+ * rk4_step(f, n, ...) runs `VehiclePlant.step`'s n RK4 sub-steps on such an f in the usual case
+ * (below); the plant's whole step is then one call, not eight of f and the loop's arithmetic in
+ * Python. `tests/test_plant_compiled.py` holds it to the Python loop bit for bit too. */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -375,6 +379,87 @@ python:
 static PyMethodDef call_def = {"deriv", (PyCFunction)(void (*)(void))call_deriv, METH_FASTCALL,
                                "The plant's state derivative (compiled; see sim_ecu/vehicle.py `deriv`)."};
 
+/* rk4_step(f, n, h, h2, h6, t0, t1, t2, t3, cd, sd, fxs, fyf, fyr, ay, phi_s, vx, vy, r, q, qd,
+ * w0, w1, w2, w3, psi, X, Y): the n RK4 sub-steps of `VehiclePlant.step` in its usual case (no
+ * friction brakes, all four wheels on the ground, not rolled over), the same statements in the
+ * same order: every stage through `deriv` above, the stages combined as x1 + 2 (x2 + x3) + x4,
+ * the planar kinematics' trapezoid, and after each sub-step the lift test of `_update_lift`.
+ * f: a derivative made by `derivative` (its constants). Returns (vx, vy, r, q, qd, w0, w1, w2, w3,
+ * psi, X, Y, fxs, fyf, fyr, ay, and the six power sums), or None where the Python loop must run
+ * the step instead (it then computes everything from the start; nothing was changed here): an f
+ * not made by `derivative`, an input that is not exactly a float, a stage whose derivative is not finite, or a sub-step after
+ * which both wheels of one side carry no load (the lift logic stays in Python). */
+static PyObject *rk4_step(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    enum { NARG = 28 };
+    if (nargs != NARG || !PyLong_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "rk4_step(f, n, h, h2, h6, ...): n an int, then 26 floats");
+        return NULL;
+    }
+    if (!PyCFunction_Check(args[0]) || PyCFunction_GET_FUNCTION(args[0]) != call_def.ml_meth)
+        Py_RETURN_NONE; /* not a derivative of `derivative` (the loop calls whatever f is) */
+    const Constants *c = (const Constants *)PyCFunction_GET_SELF(args[0]);
+    long n = PyLong_AsLong(args[1]);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    double v[NARG - 2];
+    for (int i = 0; i < NARG - 2; i++)
+        if (!exact_float(args[i + 2], &v[i]))
+            Py_RETURN_NONE;
+    const double h = v[0], h2 = v[1], h6 = v[2];
+    double u[11] = {v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13]};
+    double x[9] = {v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22]};
+    double psi = v[23], X = v[24], Y = v[25];
+    double sums[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    double k1[19], k2[19], k3[19], k4[19], xs[9], fz[4];
+    double c0 = cos(psi), s0 = sin(psi);
+    for (long step = 0; step < n; step++) {
+        if (!deriv(c, x, u, 0, k1, NULL))
+            Py_RETURN_NONE;
+        for (int i = 0; i < 9; i++)
+            xs[i] = x[i] + h2 * k1[i];
+        if (!deriv(c, xs, u, 0, k2, NULL))
+            Py_RETURN_NONE;
+        for (int i = 0; i < 9; i++)
+            xs[i] = x[i] + h2 * k2[i];
+        if (!deriv(c, xs, u, 0, k3, NULL))
+            Py_RETURN_NONE;
+        for (int i = 0; i < 9; i++)
+            xs[i] = x[i] + h * k3[i];
+        if (!deriv(c, xs, u, 0, k4, NULL))
+            Py_RETURN_NONE;
+        double d[19];
+        for (int i = 0; i < 19; i++)
+            d[i] = k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i];
+        double nx[9];
+        for (int i = 0; i < 9; i++)
+            nx[i] = x[i] + h6 * d[i];
+        u[6] = d[9] / 6.0;
+        u[7] = d[10] / 6.0;
+        u[8] = d[11] / 6.0;
+        u[9] = d[12] / 6.0;
+        for (int i = 0; i < 6; i++)
+            sums[i] += d[13 + i];
+        /* planar kinematics (trapezoid on the global velocity) */
+        double npsi = psi + h2 * (x[2] + nx[2]);
+        double c1 = cos(npsi), s1 = sin(npsi);
+        X += h2 * ((x[0] * c0 - x[1] * s0) + (nx[0] * c1 - nx[1] * s1));
+        Y += h2 * ((x[0] * s0 + x[1] * c0) + (nx[0] * s1 + nx[1] * c1));
+        psi = npsi;
+        c0 = c1;
+        s0 = s1;
+        for (int i = 0; i < 9; i++)
+            x[i] = nx[i];
+        /* `_update_lift` on the ground: a side with both wheels unloaded goes to Python */
+        vertical_loads(c->k, x[3], x[4], u[6], u[7], u[8], u[9], 0, fz);
+        if ((fz[0] <= 0.0 && fz[2] <= 0.0) || (fz[1] <= 0.0 && fz[3] <= 0.0))
+            Py_RETURN_NONE;
+    }
+    double out[22] = {x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], psi, X, Y,
+                      u[6], u[7], u[8], u[9], sums[0], sums[1], sums[2], sums[3], sums[4], sums[5]};
+    return float_tuple(out, 22);
+}
+
 static PyObject *derivative(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 3 || !PyTuple_Check(args[0]) || PyTuple_GET_SIZE(args[0]) != K_COUNT || !PyCallable_Check(args[2])) {
@@ -431,6 +516,8 @@ static PyObject *fields(PyObject *module, PyObject *unused)
 static PyMethodDef methods[] = {
     {"derivative", (PyCFunction)(void (*)(void))derivative, METH_FASTCALL,
      "derivative(constants, g, fallback) -> the compiled `deriv` (constants in the order of fields())."},
+    {"rk4_step", (PyCFunction)(void (*)(void))rk4_step, METH_FASTCALL,
+     "The RK4 sub-steps of VehiclePlant.step in its usual case (or None: the Python loop runs them)."},
     {"fields", fields, METH_NOARGS, "The constants' field names, in the order `derivative` takes them."},
     {NULL, NULL, 0, NULL}};
 

@@ -681,6 +681,8 @@ class VehiclePlant:
         body_accelerations = _body_model(k)
         self._deriv = compiled_derivative(k, _derivative_model(k, tyre, vertical_loads, body_accelerations,
                                                               lifted_roll_moment, self._locknet))
+        # the sub-step loop compiled too, where the derivative is (`step`)
+        self._rk4 = getattr(_plant_deriv, "rk4_step", None) if isinstance(self._deriv, type(len)) else None
         self.vertical_loads = vertical_loads
         self.lifted_roll_moment = lifted_roll_moment
         self.body_accelerations = body_accelerations
@@ -745,6 +747,17 @@ class VehiclePlant:
         h2 = 0.5 * h
         h6 = h / 6.0
         f = self._deriv
+        if brk is None and self.lift_side == 0 and not self.rolled_over and self._rk4 is not None:
+            # the usual case compiled (sim_ecu/_plant_deriv.c `rk4_step`: this loop's statements,
+            # the same doubles); None where the loop below must run (a wheel pair unloaded, ...)
+            res = self._rk4(f, n, h, h2, h6, t0, t1, t2, t3, cd, sd, self._fxs, self._fyf, self._fyr, self._ay,
+                            self.phi_s, self.vx, self.vy, self.r, self.q, self.qd, *self.w, self.psi, self.X, self.Y)
+            if res is not None:
+                (self.vx, self.vy, self.r, self.q, self.qd, w0, w1, w2, w3, self.psi, self.X, self.Y,
+                 self._fxs, self._fyf, self._fyr, self._ay) = res[:16]
+                self.w = [w0, w1, w2, w3]
+                self._finish_step(dt, h6, res[16:])
+                return
         sums = [0.0] * 6  # energy ledger increments
         vx, vy, r, q, qd = self.vx, self.vy, self.r, self.q, self.qd
         w0, w1, w2, w3 = self.w
@@ -794,6 +807,11 @@ class VehiclePlant:
         self.vx, self.vy, self.r = vx, vy, r
         self.w = [w0, w1, w2, w3]
         self.X, self.Y, self.psi = X, Y, psi
+        self._finish_step(dt, h6, sums)
+
+    def _finish_step(self, dt: float, h6: float, sums) -> None:
+        """The end of `step`: the time, the energy ledger's increments (`sums`: the sub-steps'
+        summed RK4 combinations of the six powers), the outputs to be evaluated anew."""
         self.t += dt
         led = self.energy_ledger
         led.motor += h6 * sums[0]

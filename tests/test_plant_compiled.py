@@ -174,3 +174,96 @@ def test_whole_runs_are_the_same_with_and_without_the_compiled_derivative(monkey
     python, _, _ = drive(True)
     assert compiled == python
     assert lifted > 1000 and rolled  # the lifted branches and the roll-over were visited
+
+
+def _plant_state(plant) -> list[bytes]:
+    led = plant.energy_ledger
+    return bits([plant.vx, plant.vy, plant.r, plant.q, plant.qd, *plant.w, plant.X, plant.Y, plant.psi, plant.t,
+                 plant._fxs, plant._fyf, plant._fyr, plant._ay, plant.phi_s, led.motor, led.tyre_slip, led.rolling,
+                 led.aero, led.roll_damper, led.brake]) + [bytes([plant.lift_side & 0xFF, plant.rolled_over,
+                                                                 plant.substeps_last & 0xFF])]
+
+
+class _CountingStep:
+    """`rk4_step` that counts its calls and the ones it handed back (None)."""
+
+    def __init__(self, fn):
+        self.fn, self.calls, self.handed_back = fn, 0, 0
+
+    def __call__(self, *args):
+        self.calls += 1
+        res = self.fn(*args)
+        self.handed_back += res is None
+        return res
+
+
+def test_the_compiled_sub_steps_give_the_python_loops_bits():
+    """`VehiclePlant.step` with its sub-step loop compiled (`rk4_step`) against the same plant
+    with the Python loop (both on the compiled derivative): random states, torques and steering,
+    one step each from the same state, every state variable, the load-transfer means, the energy
+    ledger and the sub-step count the same bits. States near wheel lift are among them: there
+    the compiled loop hands the step back (None) and the Python loop runs it whole."""
+    rng = random.Random(28)
+    fast_plant = VehiclePlant(DEFAULT, 1.0, 25.0)
+    assert fast_plant._rk4 is not None, "the compiled sub-step loop was not used"
+    counting = fast_plant._rk4 = _CountingStep(fast_plant._rk4)
+    py_plant = VehiclePlant(DEFAULT, 1.0, 25.0)
+    py_plant._rk4 = None
+    names = ("vx", "vy", "r", "q", "qd", "X", "Y", "psi", "_fxs", "_fyf", "_fyr", "_ay")
+    for _ in range(3000):
+        vx = rng.choice([rng.uniform(0.5, 40.0), rng.uniform(-3.0, 3.0)])
+        start = dict(zip(names, (vx, rng.uniform(-3.0, 3.0), rng.uniform(-1.0, 1.0), rng.uniform(-0.15, 0.15),
+                                 rng.uniform(-1.0, 1.0), rng.uniform(-50.0, 50.0), rng.uniform(-50.0, 50.0),
+                                 rng.uniform(-4.0, 4.0), rng.uniform(-6e3, 6e3), rng.uniform(-9e3, 9e3),
+                                 rng.uniform(-9e3, 9e3), rng.uniform(-12.0, 12.0))))
+        wheels = [vx / DEFAULT.vehicle.rw * rng.uniform(0.8, 1.2) for _ in range(4)]
+        torque = tuple(rng.uniform(-800.0, 800.0) for _ in range(4))
+        steer = rng.uniform(-4.0, 4.0)
+        dt = rng.choice([0.001, 0.002, 0.005])
+        for plant in (fast_plant, py_plant):
+            for name, value in start.items():
+                setattr(plant, name, value)
+            plant.w = list(wheels)
+            plant.lift_side, plant.rolled_over, plant.phi_s = 0, False, 0.0  # on its wheels
+            plant.step(dt, torque, steer)
+        assert _plant_state(fast_plant) == _plant_state(py_plant), (start, wheels, torque, steer, dt)
+    assert counting.calls == 3000
+    # both ways through: mostly computed compiled, some handed back at a wheel pair unloaded
+    assert counting.handed_back > 50 and counting.calls - counting.handed_back > 2000, vars(counting)
+
+
+def test_what_the_compiled_sub_steps_leave_to_the_python_loop():
+    """Friction brakes, a lifted side and a rolled-over vehicle never reach `rk4_step`; an input
+    that is not exactly a float, or a derivative not made by `derivative`, comes back as None
+    (the Python loop runs); a call of the wrong shape is a TypeError."""
+    plant = VehiclePlant(DEFAULT, 1.0, 25.0)
+    counting = plant._rk4 = _CountingStep(plant._rk4)
+    plant.step(0.002, (100.0,) * 4, 0.1, brake_torque=(50.0, 0.0, 0.0, 0.0))
+    plant.lift_side, plant.q, plant.phi_s = 1, 0.01, 0.05
+    plant.step(0.002, (100.0,) * 4, 0.1)
+    plant.lift_side, plant.q, plant.rolled_over = 0, 0.0, True
+    plant.step(0.002, (100.0,) * 4, 0.1)
+    assert counting.calls == 0
+    plant.rolled_over = False
+    plant.vx = np.float64(25.0)  # not exactly a float: the Python loop, the same numbers
+    reference = VehiclePlant(DEFAULT, 1.0, 25.0)
+    reference._rk4 = None
+    for name in ("vx", "vy", "r", "q", "qd", "X", "Y", "psi", "t", "_fxs", "_fyf", "_fyr", "_ay", "phi_s"):
+        setattr(reference, name, float(getattr(plant, name)))
+    reference.w = list(plant.w)
+    reference.energy_ledger = dataclasses.replace(plant.energy_ledger)
+    plant.step(0.002, (100.0,) * 4, 0.1)
+    reference.step(0.002, (100.0,) * 4, 0.1)
+    assert counting.calls == 1 and counting.handed_back == 1
+    assert _plant_state(plant) == _plant_state(reference)
+    for name in ("vx", "vy", "r", "q", "qd", "X", "Y", "psi", "_fxs", "_fyf", "_fyr", "_ay"):
+        setattr(plant, name, float(getattr(plant, name)))  # (numpy's type spread) floats again
+    plant.w = [float(w) for w in plant.w]
+    plant.step(0.002, (100.0,) * 4, 0.1)
+    assert counting.calls == 2 and counting.handed_back == 1
+    args = [0.0] * 26
+    assert vm._plant_deriv.rk4_step(len, 1, *args) is None  # not a compiled derivative: the loop's
+    with pytest.raises(TypeError):
+        vm._plant_deriv.rk4_step(plant._deriv, 1.0, *args)
+    with pytest.raises(TypeError):
+        vm._plant_deriv.rk4_step(plant._deriv, 1, *args[:-1])
