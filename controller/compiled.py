@@ -1,5 +1,6 @@
-"""The optional compiled twins of a few hot Python functions (the plant's derivative, the
-checked frame encoder, the EKF's tyre forces): each a C extension built by setup.py beside its
+"""The optional compiled twins of a few hot Python functions (the plant's derivative and RK4
+sub-steps, the checked frame encoder, the EKF's tyre forces, the MPC relinearisation's scalar and
+element-wise parts): each a C extension built by setup.py beside its
 source where a C compiler is, each giving the same results bit for bit as the Python function
 it repeats, which stays the reference. Here: loading one, and the switch that turns them all
 off (`YRIC_PURE_PYTHON=1`)."""

@@ -63,7 +63,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from controller.model import N_INPUT, N_STATE
+from controller.model import N_INPUT, N_STATE, compiled_relin
 
 # Output rows predicted for the decision layer and the cost: [beta, yaw_rate, phi_dot, phi].
 OUT_STATES = (1, 2, 3, 4)
@@ -198,9 +198,10 @@ class Prediction:
         self._m2 = np.empty((np_ * n, N_INPUT))
         self._w_rows = self._pw[:, 1:, :]  # Cy Ad^n
         self._cs_tail, self._gw_tail = self._cs[1:], self._gw[1:]
-        # The cumulative sums over the samples as products with the lower-triangular ones (one BLAS
-        # call each, on all five state rows of Ad^n Bd and Ad^n; rows 1..4 are then copied out)
-        self._lower = np.tril(np.ones((np_, np_)))
+        # The cumulative sums over the samples, one numpy.cumsum each on all five state rows of
+        # Ad^n Bd and Ad^n (rows 1..4 are then copied out); the same running sums the products
+        # with the lower-triangular ones gave here (measured: the same bits on 1,620 refreshes of
+        # the `hil perf` trajectory), cheaper compiled (controller/_relin.c `prefix_sums`)
         self._m_flat = self._m2.reshape(np_, n * N_INPUT)
         self._pw_flat = self._pw[:np_].reshape(np_, n * n)
         self._cs_all = np.empty((np_, n * N_INPUT))
@@ -212,6 +213,7 @@ class Prediction:
         self._hold2 = self._cs.reshape(-1, N_INPUT)
         self._free_c1 = self.free_const.reshape(-1)
         self._th = np.empty(self._gather_hi.shape)
+        self._relin = compiled_relin()
 
     def build(self, ad: np.ndarray, bd: np.ndarray, f0: np.ndarray, x0: np.ndarray, u0: np.ndarray) -> None:
         self.ad, self.bd, self.x0, self.u0 = ad, bd, np.array(x0, float), np.array(u0, float)
@@ -220,13 +222,15 @@ class Prediction:
         np.copyto(self._pw[1], ad)
         for src, dst, step in self._pw_plan:
             np.matmul(src, step, out=dst)
-        # Ad^n Bd, all n in one 2-D product; CS[n] = sum_(m<n) Cy Ad^m Bd and sum_(m<n) Cy Ad^m
+        # Ad^n Bd, all n in one 2-D product; CS[n] = sum_(m<n) Cy Ad^m Bd and sum_(m<n) Cy Ad^m,
+        # running sums over the samples (numpy.cumsum's, or their compiled twin)
         np.matmul(self._pw_head, bd, out=self._m2)
-        np.matmul(self._lower, self._m_flat, out=self._cs_all)
-        np.copyto(self._cs_tail, self._cs_all_rows)
-        np.matmul(self._lower, self._pw_flat, out=self._gw_all)
-        np.copyto(self._gw_tail, self._gw_all_rows)
-        np.copyto(self.free_z, self._w_rows)
+        if self._relin is None or not self._relin.prefix_sums(self._pw, self._m2, self._cs, self._gw, self.free_z):
+            np.cumsum(self._m_flat, axis=0, out=self._cs_all)
+            np.copyto(self._cs_tail, self._cs_all_rows)
+            np.cumsum(self._pw_flat, axis=0, out=self._gw_all)
+            np.copyto(self._gw_tail, self._gw_all_rows)
+            np.copyto(self.free_z, self._w_rows)
         np.add(self.x0[1:], (self._gw2 @ self.w).reshape(-1, N_OUT), out=self.free_const)
         self._theta = None
         self.generation += 1
@@ -261,11 +265,15 @@ class Prediction:
         distinct blocks before they are gathered (a view of a buffer this model's next row of
         the same r, or the next `build`, overwrites)."""
         d = self._pair_diff
+        relin = self._relin  # the compiled twin of what follows (controller/_relin.c), or None
         if self._pair_gen != self.generation:
-            cs = self._cs
-            np.subtract(cs.take(self._pair_hi, axis=0), cs.take(self._pair_lo, axis=0), out=d)
+            if relin is None or not relin.pair_differences(self._cs, self._pair_hi, self._pair_lo, d):
+                cs = self._cs
+                np.subtract(cs.take(self._pair_hi, axis=0), cs.take(self._pair_lo, axis=0), out=d)
             self._pair_gen = self.generation
         src = self._pair_row[r]
+        if relin is not None and relin.output_row(d, r, c_ltr[0], c_ltr[1], self._gather_row, src, self._rows[r]):
+            return self._rows[r]
         if r < 2:
             np.copyto(src, d[:, r])
         else:
@@ -395,6 +403,7 @@ class _QPBase:
         self.c_ltr = np.array([ltr_row[3], ltr_row[4]])  # LTR = c . [phi_dot, phi]
         self.solver: osqp.OSQP | None = None
         self._ext_cache = None  # (solver, update extension, solve extension): `_extension`
+        self._relin = compiled_relin()  # the compiled element-wise parts (controller/_relin.c), or None
         self._bound_views = None  # (l, u, views into them): `set_bounds`
         self._fail_next = False  # test hook: force one solver failure
 
@@ -636,9 +645,11 @@ class CondensedQP(_QPBase):
         """New linearisation: the LTR rows of A change (values only)."""
         ltr_rows = pred.output_row(2, self.c_ltr)
         lt = self._ltr_a
-        np.multiply(ltr_rows, FORCE_SCALE, out=lt)  # the LTR rows in kN
-        # values in source order (the order the entries were added), placed by their CSC position
-        self._ax[self._a_pos] = lt.take(self._a_gather)
+        relin = self._relin  # the compiled twin of the next two statements, or None
+        if relin is None or not relin.place_scaled(ltr_rows, FORCE_SCALE, lt, self._a_gather, self._a_pos, self._ax):
+            np.multiply(ltr_rows, FORCE_SCALE, out=lt)  # the LTR rows in kN
+            # values in source order (the order the entries were added), placed by their CSC position
+            self._ax[self._a_pos] = lt.take(self._a_gather)
         self._pending_a = self._ax
         self._pred, self._pred_gen = pred, pred.generation
         self._rows = [None, None, ltr_rows]
@@ -668,25 +679,29 @@ class CondensedQP(_QPBase):
         # the output weights of eq. 23 on beta, the yaw rate and the LTR (`_cost_matrix`'s terms)
         q_rows = (weights.w_beta * angle_scale**2, weights.w_yaw_rate * angle_scale**2, weights.w_ltr)
         s2 = FORCE_SCALE * FORCE_SCALE
-        h, first = self._h, True
+        h, terms = self._h, []
         for r, q_r in enumerate(q_rows):
             if q_r == 0.0:
                 self._g_rows3[r] = 0.0
                 continue
             np.multiply(self._row(r), FORCE_SCALE * q_r, out=self._g_rows3[r])
-            if first:
-                np.multiply(self._gram(r), q_r, out=h)
-                first = False
-            else:
-                h += np.multiply(self._gram(r), q_r, out=self._h_tmp)
-        if first:
-            h[:] = 0.0
+            terms.append((self._gram(r), q_r))
         diag, null_blocks = self._move_weight_terms()
-        h[diag[0], diag[1]] += weights.w_fx * diag[2]
-        if self.w_null:
-            h += self.w_null * null_blocks
+        relin = self._relin  # the compiled twin of what follows (controller/_relin.c), or None
+        if relin is None or not relin.hessian_values(h, tuple(terms), diag[2], weights.w_fx, null_blocks, self.w_null,
+                                                     self._p_flat, 2.0 * s2, self._px_head):
+            for i, (gram, q_r) in enumerate(terms):
+                if i == 0:
+                    np.multiply(gram, q_r, out=h)
+                else:
+                    h += np.multiply(gram, q_r, out=self._h_tmp)
+            if not terms:
+                h[:] = 0.0
+            h[diag[0], diag[1]] += weights.w_fx * diag[2]
+            if self.w_null:
+                h += self.w_null * null_blocks
+            np.multiply(self._h_flat.take(self._p_flat), 2.0 * s2, out=self._px_head)  # = h[p_rows, p_cols]
         px = self._px
-        np.multiply(self._h_flat.take(self._p_flat), 2.0 * s2, out=self._px_head)  # = h[p_rows, p_cols]
         px[-1] = 2.0 * slack_weight
         self._pending_p = px
         self._r_diag = weights.w_fx * FORCE_SCALE

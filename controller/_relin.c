@@ -1,0 +1,564 @@
+/* The MPC's relinearisation, its scalar and element-wise parts compiled: the prediction model's
+ * Jacobians and derivative (controller/model.py `discretize`: `_jacobian_rows`, `derivatives`),
+ * the rows of Theta a condensed QP takes (controller/mpc.py `Prediction.output_row`) and the
+ * LTR rows' place in the constraint matrix (`CondensedQP.set_model`). The same statements in
+ * the same order, so that every result is the same double, bit for bit.
+ *
+ * The Python functions are the reference and their docstrings the documentation (eq. 17, eq. 19,
+ * eq. 20, Appendix A; the condensed QP of Section 3.5). This file repeats their arithmetic only;
+ * the sums of `Prediction.build` are numpy.cumsum's running sums in both.
+ * `tests/test_relin_compiled.py` holds the two equal. What keeps the bits equal (as in
+ * sim_ecu/_plant_deriv.c):
+ *   - every operation is a C double operation in the Python expression's order (CPython's and
+ *     numpy's float64 element-wise operations are the same IEEE operations; no fused
+ *     multiply-adds: setup.py passes -ffp-contract=off);
+ *   - math.sin and math.cos are CPython's calls of the C library's functions, and x ** 2 its
+ *     call of pow(x, 2.0) (not x * x: `py_square`), called here the same way;
+ *   - nothing here is a sum of products numpy would hand to BLAS (those stay numpy's).
+ * Arrays come and go as buffers (numpy's own, no numpy headers needed): float64 or int64,
+ * C-contiguous, of the size the caller's Python function would use. Anything else (another
+ * type, a size that does not fit, an index out of range, an input or result that is not finite,
+ * a zero the Python function would divide by) returns False before or instead of a result, and
+ * the caller runs its Python function, which does what it does. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#ifndef RELIN_SOURCE_SHA256 /* setup.py defines it: the SHA-256 of this file when built */
+#define RELIN_SOURCE_SHA256 ""
+#endif
+
+/* The vehicle constants `discretize` reads, in the order of `fields()` */
+enum { K_kf, K_kr, K_a, K_b, K_m, K_iz, K_ix, K_ms, K_hs, K_k_phi, K_c_phi, K_bs, K_G, K_COUNT };
+
+/* -- buffers ------------------------------------------------------------------------------ */
+
+/* A C-contiguous buffer of n items of one of the struct formats given ("d": float64, "lq":
+ * int64), 8 bytes each; writable if asked. Returns 1 with the view held (release it), else 0
+ * with no view and no error set. */
+static int get_view(PyObject *o, Py_buffer *view, Py_ssize_t n, const char *codes, int writable)
+{
+    if (PyObject_GetBuffer(o, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    const char *f = view->format != NULL ? view->format : "B";
+    if (*f == '<' || *f == '=' || *f == '@')
+        f++;
+    if (view->itemsize != 8 || strlen(f) != 1 || strchr(codes, *f) == NULL || view->len != n * 8) {
+        PyBuffer_Release(view);
+        return 0;
+    }
+    return 1;
+}
+
+static void release(Py_buffer *views, int count)
+{
+    for (int i = 0; i < count; i++)
+        PyBuffer_Release(&views[i]);
+}
+
+/* A Python float (numpy's float64 is one) as a double; 0 for anything else. */
+static int get_float(PyObject *o, double *out)
+{
+    if (!PyFloat_Check(o))
+        return 0;
+    *out = PyFloat_AS_DOUBLE(o);
+    return 1;
+}
+
+static int all_finite(const double *v, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (!isfinite(v[i]))
+            return 0;
+    return 1;
+}
+
+/* -- controller/model.py -------------------------------------------------------------------- */
+
+/* x ** 2 as CPython computes it: the C library's pow(x, 2.0), which need not round as x * x
+ * does (the compiler would write pow(x, 2.0) as x * x: the exponent is hidden from it). */
+static double py_square(double x)
+{
+    volatile double two = 2.0;
+    return pow(x, two);
+}
+
+/* `slip_angles` */
+static void slip_angles(double vx, double beta, double yaw_rate, double delta_f, double a, double b, double *af,
+                        double *ar)
+{
+    *af = beta + a * yaw_rate / vx - delta_f;
+    *ar = beta - b * yaw_rate / vx;
+}
+
+/* `derivatives` (eq. 17 with the linear axle tyres of eq. 19) into f[5] */
+static void derivatives(const double *k, const double *x, const double *u, double delta_f, double *f)
+{
+    const double vx = x[0], beta = x[1], r = x[2], p = x[3], phi = x[4];
+    const double u_fl = u[0], u_fr = u[1], u_rl = u[2], u_rr = u[3];
+    const double G = k[K_G], ms = k[K_ms], hs = k[K_hs], m = k[K_m];
+    double c = cos(delta_f), s = sin(delta_f);
+    double alpha_f, alpha_r;
+    slip_angles(vx, beta, r, delta_f, k[K_a], k[K_b], &alpha_f, &alpha_r);
+    double fyf = k[K_kf] * alpha_f, fyr = k[K_kr] * alpha_r;
+    double fx_front = u_fl + u_fr;
+    double sum_fy = fyf * c + fyr + fx_front * s;
+    double sum_fx = fx_front * c + u_rl + u_rr - fyf * s;
+    double mz = (u_fr - u_fl) * 0.5 * k[K_bs] * c + (u_rr - u_rl) * 0.5 * k[K_bs] + fx_front * k[K_a] * s
+                + fyf * k[K_a] * c - fyr * k[K_b];
+    double roll = ms * G * hs * sin(phi) - k[K_k_phi] * phi - k[K_c_phi] * p;
+    double den = m * k[K_ix] - py_square(ms * hs);
+    f[0] = r * vx * beta - ms * hs * r * p / m + sum_fx / m;
+    f[1] = (k[K_ix] * sum_fy + ms * hs * roll) / (den * vx) - r;
+    f[2] = mz / k[K_iz];
+    f[3] = (ms * hs * sum_fy + m * roll) / den;
+    f[4] = p;
+}
+
+/* `_jacobian_rows`: df/dx into jx[25], df/du into ju[20] (row-major) */
+static void jacobian_rows(const double *k, const double *x, const double *u, double delta_f, double *jx,
+                          double *ju)
+{
+    const double vx = x[0], beta = x[1], r = x[2], p = x[3], phi = x[4];
+    const double u_fl = u[0], u_fr = u[1];
+    const double G = k[K_G];
+    double c = cos(delta_f), s = sin(delta_f);
+    const double kf = k[K_kf], kr = k[K_kr], a = k[K_a], b = k[K_b];
+    const double m = k[K_m], iz = k[K_iz], ix = k[K_ix];
+    double alpha_f, alpha_r;
+    slip_angles(vx, beta, r, delta_f, a, b, &alpha_f, &alpha_r);
+    double fyf = kf * alpha_f, fyr = kr * alpha_r;
+    double fx_front = u_fl + u_fr;
+    double sum_fy = fyf * c + fyr + fx_front * s;
+    double roll = k[K_ms] * G * k[K_hs] * sin(phi) - k[K_k_phi] * phi - k[K_c_phi] * p;
+    double den = m * ix - py_square(k[K_ms] * k[K_hs]);
+    double mshs = k[K_ms] * k[K_hs];
+
+    double daf0 = -a * r / py_square(vx), daf1 = 1.0, daf2 = a / vx;
+    double dar0 = b * r / py_square(vx), dar1 = 1.0, dar2 = -b / vx;
+    double kfc = kf * c, kfs = kf * s, kfac = kf * a * c, krb = kr * b;
+    double dfy0 = kfc * daf0 + kr * dar0, dfy1 = kfc * daf1 + kr * dar1, dfy2 = kfc * daf2 + kr * dar2;
+    double dfx0 = -kfs * daf0, dfx1 = -kfs * daf1, dfx2 = -kfs * daf2;
+    double dmz0 = kfac * daf0 - krb * dar0, dmz1 = kfac * daf1 - krb * dar1, dmz2 = kfac * daf2 - krb * dar2;
+    double droll_p = -k[K_c_phi];
+    double droll_phi = mshs * G * cos(phi) - k[K_k_phi];
+
+    double den_vx = den * vx;
+    double num = ix * sum_fy + mshs * roll;
+    const double row_x[25] = {
+        r * beta + dfx0 / m, r * vx + dfx1 / m, vx * beta - mshs * p / m + dfx2 / m, -mshs * r / m, 0.0,
+        ix * dfy0 / den_vx - num / (den * vx * vx), ix * dfy1 / den_vx, ix * dfy2 / den_vx - 1.0,
+        mshs * droll_p / den_vx, mshs * droll_phi / den_vx,
+        dmz0 / iz, dmz1 / iz, dmz2 / iz, 0.0, 0.0,
+        mshs * dfy0 / den, mshs * dfy1 / den, mshs * dfy2 / den, m * droll_p / den, m * droll_phi / den,
+        0.0, 0.0, 0.0, 1.0, 0.0};
+    memcpy(jx, row_x, sizeof row_x);
+
+    double half = 0.5 * k[K_bs];
+    double dmz_fl = -half * c + a * s, dmz_fr = half * c + a * s;
+    double sy = ix * s / den_vx;
+    double sphi = mshs * s / den;
+    const double row_u[20] = {
+        c / m, c / m, 1.0 / m, 1.0 / m,
+        sy, sy, ix * 0.0 / den_vx, ix * 0.0 / den_vx,
+        dmz_fl / iz, dmz_fr / iz, -half / iz, half / iz,
+        sphi, sphi, mshs * 0.0 / den, mshs * 0.0 / den,
+        0.0, 0.0, 0.0, 0.0};
+    memcpy(ju, row_u, sizeof row_u);
+}
+
+/* discretize(k, x, u, delta_f, dt, ad, bd, f0) -> bool: `discretize` (eq. 20) into the buffers
+ * ad (5x5), bd (5x4), f0 (5); k the constants of `fields()` (float64). */
+static PyObject *discretize(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "discretize(k, x, u, delta_f, dt, ad, bd, f0)");
+        return NULL;
+    }
+    double delta_f, dt;
+    if (!get_float(args[3], &delta_f) || !get_float(args[4], &dt))
+        Py_RETURN_FALSE;
+    Py_buffer v[6];
+    const Py_ssize_t sizes[6] = {K_COUNT, 5, 4, 25, 20, 5};
+    const PyObject *objs[6] = {args[0], args[1], args[2], args[5], args[6], args[7]};
+    int held = 0;
+    for (; held < 6; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], sizes[held], "d", held >= 3)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *k = v[0].buf, *x = v[1].buf, *u = v[2].buf;
+    double *ad = v[3].buf, *bd = v[4].buf, *f0 = v[5].buf;
+    double jx[25], ju[20], f[5];
+    const double den = k[K_m] * k[K_ix] - py_square(k[K_ms] * k[K_hs]);
+    /* Python's division by zero (vx, den) and its errors on inf/nan (math.sin) stay Python's */
+    int ok = all_finite(k, K_COUNT) && all_finite(x, 5) && all_finite(u, 4) && isfinite(delta_f) && isfinite(dt)
+             && x[0] != 0.0 && den != 0.0 && den * x[0] != 0.0 && den * x[0] * x[0] != 0.0 && k[K_iz] != 0.0
+             && k[K_m] != 0.0;
+    if (ok) {
+        jacobian_rows(k, x, u, delta_f, jx, ju);
+        derivatives(k, x, u, delta_f, f);
+        ok = all_finite(jx, 25) && all_finite(ju, 20) && all_finite(f, 5);
+    }
+    if (ok) {
+        /* ad = I + dt * jx and bd = dt * ju, as `discretize` rounds them: (jx * dt) + I */
+        for (int i = 0; i < 25; i++)
+            ad[i] = jx[i] * dt + ((i % 6 == 0) ? 1.0 : 0.0);
+        for (int i = 0; i < 20; i++)
+            bd[i] = ju[i] * dt;
+        memcpy(f0, f, sizeof f);
+        ok = all_finite(ad, 25) && all_finite(bd, 20);
+    }
+    release(v, 6);
+    return PyBool_FromLong(ok);
+}
+
+/* -- controller/mpc.py ---------------------------------------------------------------------- */
+
+/* prefix_sums(pw, m2, cs, gw, free_z) -> bool: `Prediction.build`'s sums over the samples and
+ * copies, from the powers pw = [I, Ad, .., Ad^Np] (Np+1, 5, 5) and m2 = [Ad^n Bd] (Np, 5, 4):
+ * the cumulative sums S[n] = sum_(m<=n) of each (as numpy.cumsum: a running sum from the
+ * first), rows 1..4 of S[n-1] into cs[n] (Np+1, 4, 4) and gw[n] (Np+1, 4, 5) for n = 1..Np, and
+ * free_z = pw[:, 1:, :] (Np+1, 4, 5). cs[0] and gw[0] are left as they are (zero). */
+static PyObject *prefix_sums(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "prefix_sums(pw, m2, cs, gw, free_z)");
+        return NULL;
+    }
+    Py_buffer probe;
+    if (PyObject_GetBuffer(args[0], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t np_ = probe.len / (8 * 25) - 1;
+    PyBuffer_Release(&probe);
+    if (np_ < 1)
+        Py_RETURN_FALSE;
+    Py_buffer v[5];
+    const Py_ssize_t sizes[5] = {(np_ + 1) * 25, np_ * 20, (np_ + 1) * 16, (np_ + 1) * 20, (np_ + 1) * 20};
+    int held = 0;
+    for (; held < 5; held++)
+        if (!get_view(args[held], &v[held], sizes[held], "d", held >= 2)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *pw = v[0].buf, *m2 = v[1].buf;
+    double *cs = v[2].buf, *gw = v[3].buf, *free_z = v[4].buf;
+    double run_m[20], run_p[25];
+    for (Py_ssize_t n = 0; n < np_; n++) {
+        const double *mb = m2 + 20 * n, *pb = pw + 25 * n;
+        for (int i = 0; i < 20; i++)
+            run_m[i] = n == 0 ? mb[i] : run_m[i] + mb[i];
+        for (int i = 0; i < 25; i++)
+            run_p[i] = n == 0 ? pb[i] : run_p[i] + pb[i];
+        memcpy(cs + 16 * (n + 1), run_m + 4, 16 * sizeof(double)); /* rows 1..4 of (5, 4) */
+        memcpy(gw + 20 * (n + 1), run_p + 5, 20 * sizeof(double)); /* rows 1..4 of (5, 5) */
+    }
+    for (Py_ssize_t n = 0; n <= np_; n++)
+        memcpy(free_z + 20 * n, pw + 25 * n + 5, 20 * sizeof(double));
+    release(v, 5);
+    Py_RETURN_TRUE;
+}
+
+/* pair_differences(cs, pair_hi, pair_lo, out) -> bool: out[p] = cs[hi[p]] - cs[lo[p]], the
+ * distinct blocks of Theta (`Prediction.output_row`); cs (samples, 16), out (pairs, 16). */
+static PyObject *pair_differences(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "pair_differences(cs, pair_hi, pair_lo, out)");
+        return NULL;
+    }
+    Py_buffer probe;
+    if (PyObject_GetBuffer(args[1], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t pairs = probe.len / 8;
+    PyBuffer_Release(&probe);
+    if (PyObject_GetBuffer(args[0], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t samples = probe.len / (8 * 16);
+    PyBuffer_Release(&probe);
+    Py_buffer v[4];
+    if (!get_view(args[0], &v[0], samples * 16, "d", 0))
+        Py_RETURN_FALSE;
+    if (!get_view(args[1], &v[1], pairs, "lq", 0)) {
+        release(v, 1);
+        Py_RETURN_FALSE;
+    }
+    if (!get_view(args[2], &v[2], pairs, "lq", 0)) {
+        release(v, 2);
+        Py_RETURN_FALSE;
+    }
+    if (!get_view(args[3], &v[3], pairs * 16, "d", 1)) {
+        release(v, 3);
+        Py_RETURN_FALSE;
+    }
+    const double *cs = v[0].buf;
+    const long long *hi = v[1].buf, *lo = v[2].buf;
+    double *out = v[3].buf;
+    int ok = 1;
+    for (Py_ssize_t p = 0; p < pairs && ok; p++)
+        ok = hi[p] >= 0 && hi[p] < samples && lo[p] >= 0 && lo[p] < samples;
+    if (ok)
+        for (Py_ssize_t p = 0; p < pairs; p++) {
+            const double *a = cs + 16 * hi[p], *b = cs + 16 * lo[p];
+            for (int i = 0; i < 16; i++)
+                out[16 * p + i] = a[i] - b[i];
+        }
+    release(v, 4);
+    return PyBool_FromLong(ok);
+}
+
+/* output_row(diff, r, c0, c1, gather, src, out) -> bool: row r of Theta from the pair
+ * differences diff (pairs, 4, 4): src[p] = diff[p, r] (r = 0, 1) or diff[p, 2] c0 + diff[p, 3] c1
+ * (r = 2, the LTR), then out[i] = src.flat[gather[i]] (`Prediction.output_row`). */
+static PyObject *output_row(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 7 || !PyLong_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "output_row(diff, r, c0, c1, gather, src, out)");
+        return NULL;
+    }
+    long r = PyLong_AsLong(args[1]);
+    double c0, c1;
+    if (r < 0 || r > 2 || !get_float(args[2], &c0) || !get_float(args[3], &c1)) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_buffer probe;
+    if (PyObject_GetBuffer(args[5], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t pairs = probe.len / (8 * 4);
+    PyBuffer_Release(&probe);
+    if (PyObject_GetBuffer(args[4], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t n_out = probe.len / 8;
+    PyBuffer_Release(&probe);
+    Py_buffer v[4];
+    if (!get_view(args[0], &v[0], pairs * 16, "d", 0))
+        Py_RETURN_FALSE;
+    if (!get_view(args[4], &v[1], n_out, "lq", 0)) {
+        release(v, 1);
+        Py_RETURN_FALSE;
+    }
+    if (!get_view(args[5], &v[2], pairs * 4, "d", 1)) {
+        release(v, 2);
+        Py_RETURN_FALSE;
+    }
+    if (!get_view(args[6], &v[3], n_out, "d", 1)) {
+        release(v, 3);
+        Py_RETURN_FALSE;
+    }
+    const double *d = v[0].buf;
+    const long long *gather = v[1].buf;
+    double *src = v[2].buf, *out = v[3].buf;
+    int ok = 1;
+    for (Py_ssize_t i = 0; i < n_out && ok; i++)
+        ok = gather[i] >= 0 && gather[i] < pairs * 4;
+    if (ok) {
+        for (Py_ssize_t p = 0; p < pairs; p++)
+            for (int c = 0; c < 4; c++)
+                src[4 * p + c] = r < 2 ? d[16 * p + 4 * r + c] : d[16 * p + 8 + c] * c0 + d[16 * p + 12 + c] * c1;
+        for (Py_ssize_t i = 0; i < n_out; i++)
+            out[i] = src[gather[i]];
+    }
+    release(v, 4);
+    return PyBool_FromLong(ok);
+}
+
+/* place_scaled(rows, scale, lt, gather, pos, ax) -> bool: lt = rows * scale, then
+ * ax[pos[j]] = lt.flat[gather[j]] (`CondensedQP.set_model`: the LTR rows in kN into A's values). */
+static PyObject *place_scaled(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "place_scaled(rows, scale, lt, gather, pos, ax)");
+        return NULL;
+    }
+    double scale;
+    if (!get_float(args[1], &scale))
+        Py_RETURN_FALSE;
+    Py_ssize_t len[4];
+    const int which[4] = {0, 3, 4, 5};
+    for (int i = 0; i < 4; i++) {
+        Py_buffer probe;
+        if (PyObject_GetBuffer(args[which[i]], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+            PyErr_Clear();
+            Py_RETURN_FALSE;
+        }
+        len[i] = probe.len / 8;
+        PyBuffer_Release(&probe);
+    }
+    Py_ssize_t n = len[0], n_gather = len[1], n_ax = len[3];
+    if (len[2] != n_gather)
+        Py_RETURN_FALSE;
+    Py_buffer v[5];
+    const PyObject *objs[5] = {args[0], args[2], args[3], args[4], args[5]};
+    const Py_ssize_t sizes[5] = {n, n, n_gather, n_gather, n_ax};
+    const char *codes[5] = {"d", "d", "lq", "lq", "d"};
+    const int writable[5] = {0, 1, 0, 0, 1};
+    int held = 0;
+    for (; held < 5; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], sizes[held], codes[held], writable[held])) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *rows = v[0].buf;
+    double *lt = v[1].buf, *ax = v[4].buf;
+    const long long *gather = v[2].buf, *pos = v[3].buf;
+    int ok = 1;
+    for (Py_ssize_t j = 0; j < n_gather && ok; j++)
+        ok = gather[j] >= 0 && gather[j] < n && pos[j] >= 0 && pos[j] < n_ax;
+    if (ok) {
+        for (Py_ssize_t i = 0; i < n; i++)
+            lt[i] = rows[i] * scale;
+        for (Py_ssize_t j = 0; j < n_gather; j++)
+            ax[pos[j]] = lt[gather[j]];
+    }
+    release(v, 5);
+    return PyBool_FromLong(ok);
+}
+
+/* hessian_values(h, terms, move_diag, w_fx, null_blocks, w_null, p_flat, scale, px) -> bool:
+ * `CondensedQP.set_cost`'s P from its Gram matrices: h = sum q_r gram_r over terms (a tuple of
+ * (gram, q_r), in order: the first product, then each added), h's diagonal += w_fx move_diag,
+ * h += w_null null_blocks where w_null is not zero, then px[j] = h.flat[p_flat[j]] * scale.
+ * h, every gram and null_blocks (nu, nu); move_diag (nu). */
+static PyObject *hessian_values(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 9 || !PyTuple_CheckExact(args[1]) || PyTuple_GET_SIZE(args[1]) > 3) {
+        PyErr_SetString(PyExc_TypeError, "hessian_values(h, terms, move_diag, w_fx, null_blocks, w_null, p_flat, scale, px)");
+        return NULL;
+    }
+    double w_fx, w_null, scale;
+    if (!get_float(args[3], &w_fx) || !get_float(args[5], &w_null) || !get_float(args[7], &scale))
+        Py_RETURN_FALSE;
+    Py_ssize_t n_terms = PyTuple_GET_SIZE(args[1]);
+    double q[3];
+    PyObject *gram_objs[3];
+    for (Py_ssize_t t = 0; t < n_terms; t++) {
+        PyObject *term = PyTuple_GET_ITEM(args[1], t);
+        if (!PyTuple_CheckExact(term) || PyTuple_GET_SIZE(term) != 2 || !get_float(PyTuple_GET_ITEM(term, 1), &q[t]))
+            Py_RETURN_FALSE;
+        gram_objs[t] = PyTuple_GET_ITEM(term, 0);
+    }
+    Py_buffer probe;
+    if (PyObject_GetBuffer(args[2], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t nu = probe.len / 8;
+    PyBuffer_Release(&probe);
+    if (PyObject_GetBuffer(args[6], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_FALSE;
+    }
+    Py_ssize_t n_p = probe.len / 8;
+    PyBuffer_Release(&probe);
+    Py_buffer v[8];
+    const PyObject *objs[5] = {args[0], args[2], args[4], args[6], args[8]};
+    const Py_ssize_t sizes[5] = {nu * nu, nu, nu * nu, n_p, n_p};
+    const char *codes[5] = {"d", "d", "d", "lq", "d"};
+    const int writable[5] = {1, 0, 0, 0, 1};
+    int held = 0;
+    for (; held < 5; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], sizes[held], codes[held], writable[held])) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    for (Py_ssize_t t = 0; t < n_terms; t++, held++)
+        if (!get_view(gram_objs[t], &v[held], nu * nu, "d", 0)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    double *h = v[0].buf, *px = v[4].buf;
+    const double *move_diag = v[1].buf, *null_blocks = v[2].buf;
+    const long long *p_flat = v[3].buf;
+    int ok = 1;
+    for (Py_ssize_t j = 0; j < n_p && ok; j++)
+        ok = p_flat[j] >= 0 && p_flat[j] < nu * nu;
+    if (ok) {
+        const Py_ssize_t nn = nu * nu;
+        if (n_terms == 0)
+            memset(h, 0, (size_t)nn * sizeof(double));
+        for (Py_ssize_t t = 0; t < n_terms; t++) {
+            const double *g = v[5 + t].buf;
+            if (t == 0)
+                for (Py_ssize_t i = 0; i < nn; i++)
+                    h[i] = g[i] * q[0];
+            else
+                for (Py_ssize_t i = 0; i < nn; i++)
+                    h[i] = h[i] + g[i] * q[t];
+        }
+        for (Py_ssize_t i = 0; i < nu; i++)
+            h[i * nu + i] = h[i * nu + i] + w_fx * move_diag[i];
+        if (w_null != 0.0) /* Python's `if w_null:` (NaN included) */
+            for (Py_ssize_t i = 0; i < nn; i++)
+                h[i] = h[i] + w_null * null_blocks[i];
+        for (Py_ssize_t j = 0; j < n_p; j++)
+            px[j] = h[p_flat[j]] * scale;
+    }
+    release(v, held);
+    return PyBool_FromLong(ok);
+}
+
+static PyObject *fields(PyObject *module, PyObject *unused)
+{
+    static const char *names[] = {"kf", "kr", "a", "b", "m", "iz", "ix", "ms", "hs", "k_phi", "c_phi", "bs", "G"};
+    PyObject *t = PyTuple_New(K_COUNT);
+    if (t == NULL)
+        return NULL;
+    for (int i = 0; i < K_COUNT; i++) {
+        PyObject *s = PyUnicode_FromString(names[i]);
+        if (s == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, s);
+    }
+    return t;
+}
+
+static PyMethodDef methods[] = {
+    {"discretize", (PyCFunction)(void (*)(void))discretize, METH_FASTCALL,
+     "discretize(k, x, u, delta_f, dt, ad, bd, f0) -> bool: controller.model.discretize into the buffers."},
+    {"prefix_sums", (PyCFunction)(void (*)(void))prefix_sums, METH_FASTCALL,
+     "prefix_sums(pw, m2, cs, gw, free_z) -> bool: Prediction.build's sums over the samples and copies."},
+    {"pair_differences", (PyCFunction)(void (*)(void))pair_differences, METH_FASTCALL,
+     "pair_differences(cs, pair_hi, pair_lo, out) -> bool: Theta's distinct blocks (Prediction.output_row)."},
+    {"output_row", (PyCFunction)(void (*)(void))output_row, METH_FASTCALL,
+     "output_row(diff, r, c0, c1, gather, src, out) -> bool: a row of Theta (Prediction.output_row)."},
+    {"place_scaled", (PyCFunction)(void (*)(void))place_scaled, METH_FASTCALL,
+     "place_scaled(rows, scale, lt, gather, pos, ax) -> bool: the LTR rows into A (CondensedQP.set_model)."},
+    {"hessian_values", (PyCFunction)(void (*)(void))hessian_values, METH_FASTCALL,
+     "hessian_values(h, terms, move_diag, w_fx, null_blocks, w_null, p_flat, scale, px) -> bool: P's values "
+     "(CondensedQP.set_cost)."},
+    {"fields", fields, METH_NOARGS, "The vehicle constants' names, in the order `discretize` takes them."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_relin",
+                                       "The MPC relinearisation's scalar and element-wise parts, compiled "
+                                       "(controller/_relin.c).",
+                                       -1, methods};
+
+PyMODINIT_FUNC PyInit__relin(void)
+{
+    PyObject *m = PyModule_Create(&moduledef);
+    if (m == NULL)
+        return NULL;
+    if (PyModule_AddStringConstant(m, "source_sha256", RELIN_SOURCE_SHA256) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

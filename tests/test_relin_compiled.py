@@ -1,0 +1,158 @@
+"""The compiled relinearisation (controller/_relin.c) against the Python it repeats: `discretize`
+(controller/model.py) and, in controller/mpc.py, `Prediction.build`'s running sums,
+`Prediction.output_row`, `CondensedQP.set_model`'s A values and `CondensedQP.set_cost`'s P
+values. The same doubles, bit for bit, on random states, the cases handed back to Python, and
+whole controller runs (every output the same with YRIC_PURE_PYTHON=1). Skipped where the
+extension is not built (no C compiler at install time); `.ci/run` requires it, so CI runs these."""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+
+import numpy as np
+import pytest
+
+from controller import ControllerConfig, make_controller
+from controller import model as cm
+from controller.params import DEFAULT
+
+pytestmark = pytest.mark.skipif(cm._relin is None, reason="controller._relin not built (no C compiler)")
+
+
+def python_discretize(*args):
+    """`discretize` with the compiled path off (its Python statements)."""
+    saved = cm._relin
+    cm._relin = None
+    try:
+        return cm.discretize(*args)
+    finally:
+        cm._relin = saved
+
+
+def same_bits(a, b) -> bool:
+    return all(np.asarray(x).tobytes() == np.asarray(y).tobytes() for x, y in zip(a, b, strict=True))
+
+
+def random_point(rng: random.Random):
+    vx = rng.choice([rng.uniform(0.5, 45.0), rng.uniform(1e-3, 0.5), -rng.uniform(0.5, 20.0)])
+    x = np.array([vx, rng.uniform(-0.6, 0.6), rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 1.0), rng.uniform(-0.3, 0.3)])
+    u = np.array([rng.uniform(-4000.0, 4000.0) for _ in range(4)])
+    return x, u, rng.uniform(-0.4, 0.4), rng.choice([0.001, 0.002, 0.0013, 0.005])
+
+
+@pytest.mark.parametrize("vehicle", ["table 1", "other"])
+def test_discretize_gives_the_python_functions_bits(vehicle):
+    v = DEFAULT.vehicle if vehicle == "table 1" else dataclasses.replace(
+        DEFAULT.vehicle, m=1530.0, ms=1300.0, hs=0.61, a=1.21, b=1.49, kf=-81000.0, kr=-95000.0, c_phi=3500.0)
+    rng = random.Random(len(vehicle))
+    for _ in range(20000):
+        x, u, delta_f, dt = random_point(rng)
+        fast = cm.discretize(x, u, delta_f, v, dt)
+        assert same_bits(fast, python_discretize(x, u, delta_f, v, dt)), (x, u, delta_f, dt)
+    # the constants follow the vehicle (not the first one's, cached)
+    x, u, delta_f, dt = random_point(rng)
+    assert same_bits(cm.discretize(x, u, delta_f, DEFAULT.vehicle, dt),
+                     python_discretize(x, u, delta_f, DEFAULT.vehicle, dt))
+
+
+def test_what_the_compiled_discretize_leaves_to_python():
+    """A zero speed (Python divides by it), inputs that are not finite, lists rather than arrays,
+    an integer angle, a short state: the Python function's answer or its error."""
+    v = DEFAULT.vehicle
+    x, u = np.array([20.0, 0.05, 0.3, 0.02, 0.01]), np.array([100.0, -100.0, 50.0, 0.0])
+    with pytest.raises(ZeroDivisionError):
+        cm.discretize(np.array([0.0, 0.0, 0.1, 0.0, 0.0]), u, 0.01, v, 0.001)
+    with pytest.raises(ValueError):  # math.sin(inf)
+        cm.discretize(np.array([20.0, 0.0, 0.1, 0.0, np.inf]), u, 0.01, v, 0.001)
+    nan = cm.discretize(x, u, float("nan"), v, 0.001)
+    assert same_bits(nan, python_discretize(x, u, float("nan"), v, 0.001)) and np.isnan(nan[0]).any()
+    for args in ((list(x), list(u), 0.01, v, 0.001), (x, u, 0, v, 0.001), (x, u, np.float64(0.01), v, 0.001),
+                 (x.astype(np.float32), u, 0.01, v, 0.001)):
+        assert same_bits(cm.discretize(*args), python_discretize(*args))
+    with pytest.raises(ValueError):
+        cm.discretize(x[:4], u, 0.01, v, 0.001)
+    relin = cm._relin
+    assert relin.discretize(cm._relin_constants(v), x[:4], u, 0.01, 0.001, np.empty(25), np.empty(20),
+                            np.empty(5)) is False
+    assert relin.discretize(cm._relin_constants(v), x, u, 0.01, 0.001, np.empty(24), np.empty(20),
+                            np.empty(5)) is False
+    with pytest.raises(TypeError):
+        relin.discretize(x, u)
+
+
+def test_the_qp_helpers_refuse_what_does_not_fit():
+    """Indices out of range, wrong types or sizes: False (the Python statements run), nothing
+    written where an index is out of range."""
+    relin = cm._relin
+    cs = np.arange(3 * 16, dtype=float).reshape(3, 4, 4)
+    out = np.zeros((2, 4, 4))
+    assert relin.pair_differences(cs, np.array([2, 1]), np.array([0, 0]), out) is True
+    assert np.array_equal(out, np.subtract(cs.take([2, 1], axis=0), cs.take([0, 0], axis=0)))
+    out[:] = 7.0
+    assert relin.pair_differences(cs, np.array([3, 1]), np.array([0, 0]), out) is False and (out == 7.0).all()
+    assert relin.pair_differences(cs, np.array([2.0, 1.0]), np.array([0, 0]), out) is False
+    assert relin.pair_differences(cs, np.array([2, 1], dtype=np.int32), np.array([0, 0]), out) is False
+    src, rows = np.empty((2, 4)), np.full(3, 5.0)
+    assert relin.output_row(out, 2, 1.0, 2.0, np.array([0, 7, 8]), src, rows) is False and (rows == 5.0).all()
+    assert relin.output_row(out, 3, 1.0, 2.0, np.array([0, 7, 1]), src, rows) is False
+    assert relin.output_row(out, 2, 1.0, 2.0, np.array([0, 7, 1]), src, rows) is True
+    ax = np.zeros(4)
+    assert relin.place_scaled(np.ones(3), 2.0, np.empty(3), np.array([0, 3]), np.array([0, 1]), ax) is False
+    assert relin.place_scaled(np.ones(3), 2.0, np.empty(3), np.array([0, 2]), np.array([0, 4]), ax) is False
+    assert (ax == 0.0).all()
+    assert relin.place_scaled(np.ones(3), 2.0, np.empty(3), np.array([0, 2]), np.array([3, 1]), ax) is True
+    assert list(ax) == [0.0, 2.0, 0.0, 2.0]
+    h, px = np.empty((2, 2)), np.full(3, 9.0)
+    g = np.arange(4.0).reshape(2, 2)
+    assert relin.hessian_values(h, ((g, 2.0),), np.ones(2), 0.5, np.ones((2, 2)), 0.0, np.array([0, 3, 4]), 2.0,
+                                px) is False and (px == 9.0).all()
+    assert relin.hessian_values(h, ((g, 2.0), (g, 1.0)), np.ones(2), 0.5, np.ones((2, 2)), 0.25,
+                                np.array([0, 1, 3]), 2.0, px) is True
+    want = g * 2.0 + g * 1.0
+    want[[0, 1], [0, 1]] += 0.5 * np.ones(2)
+    want += 0.25 * np.ones((2, 2))
+    assert list(px) == list(want.reshape(-1)[[0, 1, 3]] * 2.0)
+    with pytest.raises(TypeError):
+        relin.hessian_values(h, [(g, 2.0)], np.ones(2), 0.5, np.ones((2, 2)), 0.0, np.array([0]), 2.0, px)
+
+
+CONFIGS = {
+    "yric 5 ms (the default)": {},
+    "yric 1 ms, refresh 5 (hil perf --controller-only)": {"period": 0.001, "mpc_dt": 0.001, "np": 50, "nc": 10,
+                                                            "refresh_every": 5},
+    "yric 2 ms, refresh 2 (hil run)": {"period": 0.002, "refresh_every": 2},
+    "dyc (yaw weights: two Gram terms)": {"kind": "dyc"},
+    "yric, the null-space weight": {"w_fx_null": 1e-4},
+    "yric, loads LTR output": {"ltr_output": "loads"},
+}
+
+
+@pytest.fixture(scope="module")
+def trajectory():
+    from sim_ecu.reduced_plant import synthetic_trajectory
+
+    return synthetic_trajectory(2400)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_whole_controller_runs_are_the_same_with_and_without_it(name, trajectory, monkeypatch):
+    """Every output of the controller over a synthetic manoeuvre, compiled or YRIC_PURE_PYTHON=1:
+    torques, the MPC's forces, the predicted LTR, the mode (refreshes every few steps)."""
+    kw = {"kind": "yric", **CONFIGS[name]}
+
+    def run(pure: bool):
+        if pure:
+            monkeypatch.setenv("YRIC_PURE_PYTHON", "1")
+        else:
+            monkeypatch.delenv("YRIC_PURE_PYTHON", raising=False)
+        ctl = make_controller(DEFAULT, ControllerConfig(**kw))
+        assert (ctl._pred._relin is None) is pure and (ctl.qp._relin is None) is pure
+        outs = [ctl.step(st) for st in trajectory]
+        return ([(o.torque, o.diagnostics.get("fx_mpc"), o.ltr_pred, o.mode) for o in outs],
+                ctl.stats.refreshes, ctl.stats.qp_solves)
+
+    compiled, refreshes, solves = run(False)
+    python, _, _ = run(True)
+    assert refreshes > 100 and solves > 500  # the relinearisation and the QP ran
+    assert compiled == python
