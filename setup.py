@@ -1,6 +1,6 @@
 """The compiled parts: the plant's state derivative (sim_ecu/_plant_deriv.c), the checked frame
 encoder (hil/protocol/_fastframe.c), the estimator's tyre forces (controller/_ekf_forces.c) and
-the MPC relinearisation's scalar and element-wise parts (controller/_relin.c), the closed loop's
+the controller's scalar and element-wise kernels (controller/_kernels.c), the closed loop's
 largest single costs in Python. Optional: where they cannot be built (no C compiler), the
 install goes on and the plant, the codec, the estimator and the controller run their Python
 functions, which give the same results bit for bit (docs/performance.md). Everything else is in
@@ -38,6 +38,6 @@ setup(
     ext_modules=[_extension("sim_ecu._plant_deriv", "sim_ecu/_plant_deriv.c", "PLANT_DERIV_SOURCE_SHA256"),
                  _extension("hil.protocol._fastframe", "hil/protocol/_fastframe.c", "FASTFRAME_SOURCE_SHA256"),
                  _extension("controller._ekf_forces", "controller/_ekf_forces.c", "EKF_FORCES_SOURCE_SHA256"),
-                 _extension("controller._relin", "controller/_relin.c", "RELIN_SOURCE_SHA256")],
+                 _extension("controller._kernels", "controller/_kernels.c", "KERNELS_SOURCE_SHA256")],
     cmdclass={"build_ext": BuildExt},
 )

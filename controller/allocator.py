@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controller.compiled import controller_kernels
 from controller.params import MotorParams
 
 Quad = tuple[float, float, float, float]
@@ -103,7 +104,13 @@ def allocate(
     priority: str = "yaw",
 ) -> Allocation:
     """Section 3.6: distribute the total force Fd and the yaw moment dM over the four wheels,
-    minimising the sum of squared tyre utilisations within `limits` (see module docstring)."""
+    minimising the sum of squared tyre utilisations within `limits` (see module docstring).
+    Compiled where controller/_kernels.c is built (the same doubles)."""
+    kernels = controller_kernels()
+    if kernels is not None and (priority == "yaw" or priority == "force"):
+        r = kernels.allocate(fd, dm, delta_f, fz, mu, limits, bs, priority == "force")
+        if r is not None:
+            return Allocation(r[:4], r[4], r[5], r[6], r[7], r[8])
     c = math.cos(delta_f)
     h_fl, h_fr, h_rl, h_rr = limits
     gl_max = c * h_fl + h_rl  # |g_L| <= gl_max

@@ -1,6 +1,6 @@
 """The optional compiled twins of a few hot Python functions (the plant's derivative and RK4
-sub-steps, the checked frame encoder, the EKF's tyre forces, the MPC relinearisation's scalar and
-element-wise parts): each a C extension built by setup.py beside its
+sub-steps, the checked frame encoder, the EKF's tyre forces, the controller's scalar and
+element-wise kernels): each a C extension built by setup.py beside its
 source where a C compiler is, each giving the same results bit for bit as the Python function
 it repeats, which stays the reference. Here: loading one, and the switch that turns them all
 off (`YRIC_PURE_PYTHON=1`)."""
@@ -34,3 +34,22 @@ def load_extension(module: str, source: Path, what: str) -> ModuleType | None:
 def pure_python() -> bool:
     """`YRIC_PURE_PYTHON=1`: every compiled twin off, the Python functions run."""
     return os.environ.get("YRIC_PURE_PYTHON") == "1"
+
+
+_kernels: ModuleType | None = None
+_kernels_loaded = False
+
+
+def controller_kernels() -> ModuleType | None:
+    """The controller's compiled kernels (controller/_kernels.c: the relinearisation's scalar and
+    element-wise parts, the decision layer's indices over the horizon, the allocation), or None:
+    not built, built from another source (said once), or `YRIC_PURE_PYTHON=1`. Loaded on first
+    use."""
+    global _kernels, _kernels_loaded
+    if pure_python():
+        return None
+    if not _kernels_loaded:
+        _kernels = load_extension("controller._kernels", Path(__file__).with_name("_kernels.c"),
+                                  "the controller's kernels run in Python")
+        _kernels_loaded = True
+    return _kernels

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from controller.allocator import allocate, equal_split, wheel_force_limits, yaw_moment
-from controller.decision import LTR_WEIGHT_FORMULAS, assess_horizon, mode_weights
+from controller.decision import LTR_WEIGHT_FORMULAS, assess_held, mode_weights
 from controller.delay import DelayCompensator
 from controller.decision import select_mode as _select_mode
 from controller.model import LTR_OUTPUTS, discretize, ltr_from_load_transfer, ltr_output_row, measured_offset
@@ -493,10 +493,8 @@ class Controller:
 
         # Decision layer over the predicted horizon (Section 3.4).
         # beta_dot: measured now (sample 0), from the prediction after (forward differences).
-        beta = held[:, 0]
-        beta_dot = (beta[1:] - beta[:-1]) * (1.0 / cfg.mpc_dt)
-        beta_dot[0] = sideslip_rate(state.vx, state.beta, state.yaw_rate, state.ay, state.ax)
-        a = assess_horizon(beta[:-1], beta_dot, held[:, 3], held[:, 2], state.mu, p.stability)
+        a = assess_held(held, sideslip_rate(state.vx, state.beta, state.yaw_rate, state.ay, state.ax),
+                        1.0 / cfg.mpc_dt, state.mu, p.stability)
         decided = _select_mode(a.yaw_unstable, a.roll_unstable)
         # The paper's DYC (ControllerConfig.dyc_reading "paper"): the yaw weights at every step.
         mode = Mode.YAW if cfg.kind == "dyc" and cfg.dyc_reading == "paper" else decided

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.compiled import controller_kernels
 from controller.params import StabilityParams
 from controller.stability import roll_index, yaw_index
 from controller.types import Mode
@@ -67,6 +68,28 @@ def assess_horizon(beta, beta_dot, phi, phi_dot, mu: float, stability: Stability
     ri = roll_index(phi, phi_dot, stability)
     yi_max, ri_max = float(yi.max()), float(ri.max())
     return HorizonAssessment(yi, ri, c1, yi_max >= c1, ri_max >= 1.0, yi_max, ri_max)
+
+
+def assess_held(held: np.ndarray, beta_dot0: float, dt_inv: float, mu: float,
+                stability: StabilityParams) -> HorizonAssessment:
+    """`assess_horizon` over a predicted trajectory `held` (Np+1, 4) of [beta, yaw rate, phi_dot,
+    phi] at the MPC's samples (Section 3.4): beta_dot measured at sample 0 (`beta_dot0`), from the
+    prediction after (forward differences times dt_inv = 1/T); YI at samples 0..Np-1, RI at
+    0..Np. Compiled where controller/_kernels.c is built (the same doubles)."""
+    kernels = controller_kernels()
+    if kernels is not None:
+        k1, c1 = stability.k1(mu), stability.c1(mu)
+        sf = stability.safety_factor
+        yi, ri = np.empty(held.shape[0] - 1), np.empty(held.shape[0])
+        maxima = kernels.horizon_indices(held, dt_inv, beta_dot0, k1, sf * stability.phi_cr,
+                                         sf * stability.phi_dot_cr, yi, ri)
+        if maxima is not None:
+            yi_max, ri_max = maxima
+            return HorizonAssessment(yi, ri, c1, yi_max >= c1, ri_max >= 1.0, yi_max, ri_max)
+    beta = held[:, 0]
+    beta_dot = (beta[1:] - beta[:-1]) * dt_inv
+    beta_dot[0] = beta_dot0
+    return assess_horizon(beta[:-1], beta_dot, held[:, 3], held[:, 2], mu, stability)
 
 
 def select_mode(yaw_unstable: bool, roll_unstable: bool) -> Mode:

@@ -22,18 +22,11 @@ against finite differences and complex-step derivatives in `tests/test_controlle
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
-from controller.compiled import load_extension, pure_python
+from controller.compiled import controller_kernels
 from controller.params import G, VehicleParams
-
-# `discretize` and the relinearisation's element-wise parts in controller/mpc.py compiled
-# (controller/_relin.c, built by setup.py where a C compiler is; the same doubles bit for bit);
-# else None and the Python functions run.
-_relin = load_extension("controller._relin", Path(__file__).with_name("_relin.c"),
-                        "the MPC relinearisation runs in Python")
 
 N_STATE = 5
 N_INPUT = 4
@@ -213,21 +206,15 @@ def jacobians(x, u, delta_f: float, vehicle: VehicleParams) -> tuple[np.ndarray,
     return np.array(jx), np.array(ju)
 
 
-def compiled_relin():
-    """The compiled relinearisation (controller/_relin.c), or None: not built, or
-    YRIC_PURE_PYTHON=1."""
-    return None if pure_python() else _relin
+_constants_of: tuple = (None, None)  # (vehicle, its constants for the compiled `discretize`): the last one
 
 
-_constants_of: tuple = (None, None)  # (vehicle, its constants for _relin.discretize): the last one
-
-
-def _relin_constants(vehicle: VehicleParams) -> np.ndarray:
-    """The vehicle's constants in the order `_relin.fields()` names them (made once per vehicle)."""
+def _kernel_constants(kernels, vehicle: VehicleParams) -> np.ndarray:
+    """The vehicle's constants in the order `kernels.fields()` names them (made once per vehicle)."""
     global _constants_of
     if _constants_of[0] is not vehicle:
-        values = {**{n: getattr(vehicle, n) for n in _relin.fields() if n != "G"}, "G": G}
-        _constants_of = (vehicle, np.array([float(values[n]) for n in _relin.fields()]))
+        values = {**{n: getattr(vehicle, n) for n in kernels.fields() if n != "G"}, "G": G}
+        _constants_of = (vehicle, np.array([float(values[n]) for n in kernels.fields()]))
     return _constants_of[1]
 
 
@@ -236,9 +223,10 @@ def discretize(x, u, delta_f: float, vehicle: VehicleParams, dt: float):
 
     x[k+1] - x0 = Ad (x[k] - x0) + Bd (u[k] - u0) + dt * f(x0, u0),
     Ad = I + dt * df/dx, Bd = dt * df/du.  Returns (Ad, Bd, f0)."""
-    if _relin is not None and not pure_python():
+    kernels = controller_kernels()  # its compiled twin (controller/_kernels.c), or None
+    if kernels is not None:
         ad, bd, f0 = np.empty((N_STATE, N_STATE)), np.empty((N_STATE, N_INPUT)), np.empty(N_STATE)
-        if _relin.discretize(_relin_constants(vehicle), x, u, delta_f, dt, ad, bd, f0):
+        if kernels.discretize(_kernel_constants(kernels, vehicle), x, u, delta_f, dt, ad, bd, f0):
             return ad, bd, f0
     jx, ju = _jacobian_rows(x, u, delta_f, vehicle)
     f0 = derivatives(x, u, delta_f, vehicle)

@@ -63,7 +63,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from controller.model import N_INPUT, N_STATE, compiled_relin
+from controller.compiled import controller_kernels
+from controller.model import N_INPUT, N_STATE
 
 # Output rows predicted for the decision layer and the cost: [beta, yaw_rate, phi_dot, phi].
 OUT_STATES = (1, 2, 3, 4)
@@ -201,7 +202,7 @@ class Prediction:
         # The cumulative sums over the samples, one numpy.cumsum each on all five state rows of
         # Ad^n Bd and Ad^n (rows 1..4 are then copied out); the same running sums the products
         # with the lower-triangular ones gave here (measured: the same bits on 1,620 refreshes of
-        # the `hil perf` trajectory), cheaper compiled (controller/_relin.c `prefix_sums`)
+        # the `hil perf` trajectory), cheaper compiled (controller/_kernels.c `prefix_sums`)
         self._m_flat = self._m2.reshape(np_, n * N_INPUT)
         self._pw_flat = self._pw[:np_].reshape(np_, n * n)
         self._cs_all = np.empty((np_, n * N_INPUT))
@@ -213,7 +214,7 @@ class Prediction:
         self._hold2 = self._cs.reshape(-1, N_INPUT)
         self._free_c1 = self.free_const.reshape(-1)
         self._th = np.empty(self._gather_hi.shape)
-        self._relin = compiled_relin()
+        self._kernels = controller_kernels()
 
     def build(self, ad: np.ndarray, bd: np.ndarray, f0: np.ndarray, x0: np.ndarray, u0: np.ndarray) -> None:
         self.ad, self.bd, self.x0, self.u0 = ad, bd, np.array(x0, float), np.array(u0, float)
@@ -225,7 +226,7 @@ class Prediction:
         # Ad^n Bd, all n in one 2-D product; CS[n] = sum_(m<n) Cy Ad^m Bd and sum_(m<n) Cy Ad^m,
         # running sums over the samples (numpy.cumsum's, or their compiled twin)
         np.matmul(self._pw_head, bd, out=self._m2)
-        if self._relin is None or not self._relin.prefix_sums(self._pw, self._m2, self._cs, self._gw, self.free_z):
+        if self._kernels is None or not self._kernels.prefix_sums(self._pw, self._m2, self._cs, self._gw, self.free_z):
             np.cumsum(self._m_flat, axis=0, out=self._cs_all)
             np.copyto(self._cs_tail, self._cs_all_rows)
             np.cumsum(self._pw_flat, axis=0, out=self._gw_all)
@@ -265,14 +266,14 @@ class Prediction:
         distinct blocks before they are gathered (a view of a buffer this model's next row of
         the same r, or the next `build`, overwrites)."""
         d = self._pair_diff
-        relin = self._relin  # the compiled twin of what follows (controller/_relin.c), or None
+        kernels = self._kernels  # the compiled twin of what follows (controller/_kernels.c), or None
         if self._pair_gen != self.generation:
-            if relin is None or not relin.pair_differences(self._cs, self._pair_hi, self._pair_lo, d):
+            if kernels is None or not kernels.pair_differences(self._cs, self._pair_hi, self._pair_lo, d):
                 cs = self._cs
                 np.subtract(cs.take(self._pair_hi, axis=0), cs.take(self._pair_lo, axis=0), out=d)
             self._pair_gen = self.generation
         src = self._pair_row[r]
-        if relin is not None and relin.output_row(d, r, c_ltr[0], c_ltr[1], self._gather_row, src, self._rows[r]):
+        if kernels is not None and kernels.output_row(d, r, c_ltr[0], c_ltr[1], self._gather_row, src, self._rows[r]):
             return self._rows[r]
         if r < 2:
             np.copyto(src, d[:, r])
@@ -403,7 +404,7 @@ class _QPBase:
         self.c_ltr = np.array([ltr_row[3], ltr_row[4]])  # LTR = c . [phi_dot, phi]
         self.solver: osqp.OSQP | None = None
         self._ext_cache = None  # (solver, update extension, solve extension): `_extension`
-        self._relin = compiled_relin()  # the compiled element-wise parts (controller/_relin.c), or None
+        self._kernels = controller_kernels()  # the compiled element-wise parts (controller/_kernels.c), or None
         self._bound_views = None  # (l, u, views into them): `set_bounds`
         self._fail_next = False  # test hook: force one solver failure
 
@@ -645,8 +646,8 @@ class CondensedQP(_QPBase):
         """New linearisation: the LTR rows of A change (values only)."""
         ltr_rows = pred.output_row(2, self.c_ltr)
         lt = self._ltr_a
-        relin = self._relin  # the compiled twin of the next two statements, or None
-        if relin is None or not relin.place_scaled(ltr_rows, FORCE_SCALE, lt, self._a_gather, self._a_pos, self._ax):
+        kernels = self._kernels  # the compiled twin of the next two statements, or None
+        if kernels is None or not kernels.place_scaled(ltr_rows, FORCE_SCALE, lt, self._a_gather, self._a_pos, self._ax):
             np.multiply(ltr_rows, FORCE_SCALE, out=lt)  # the LTR rows in kN
             # values in source order (the order the entries were added), placed by their CSC position
             self._ax[self._a_pos] = lt.take(self._a_gather)
@@ -687,8 +688,8 @@ class CondensedQP(_QPBase):
             np.multiply(self._row(r), FORCE_SCALE * q_r, out=self._g_rows3[r])
             terms.append((self._gram(r), q_r))
         diag, null_blocks = self._move_weight_terms()
-        relin = self._relin  # the compiled twin of what follows (controller/_relin.c), or None
-        if relin is None or not relin.hessian_values(h, tuple(terms), diag[2], weights.w_fx, null_blocks, self.w_null,
+        kernels = self._kernels  # the compiled twin of what follows (controller/_kernels.c), or None
+        if kernels is None or not kernels.hessian_values(h, tuple(terms), diag[2], weights.w_fx, null_blocks, self.w_null,
                                                      self._p_flat, 2.0 * s2, self._px_head):
             for i, (gram, q_r) in enumerate(terms):
                 if i == 0:

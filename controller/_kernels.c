@@ -1,33 +1,37 @@
-/* The MPC's relinearisation, its scalar and element-wise parts compiled: the prediction model's
- * Jacobians and derivative (controller/model.py `discretize`: `_jacobian_rows`, `derivatives`),
- * the rows of Theta a condensed QP takes (controller/mpc.py `Prediction.output_row`) and the
- * LTR rows' place in the constraint matrix (`CondensedQP.set_model`). The same statements in
- * the same order, so that every result is the same double, bit for bit.
+/* The controller's scalar and element-wise kernels, compiled: the same statements as the Python
+ * functions they repeat, in the same order, so that every result is the same double, bit for bit.
+ *   - the relinearisation: the prediction model's Jacobians and derivative (controller/model.py
+ *     `discretize`: `_jacobian_rows`, `derivatives`), the running sums of `Prediction.build`
+ *     (numpy.cumsum's in both), the rows of Theta a condensed QP takes (`Prediction.output_row`),
+ *     the LTR rows' place in the constraint matrix (`CondensedQP.set_model`) and the Hessian's
+ *     values from its Gram matrices (`CondensedQP.set_cost`), all in controller/mpc.py;
+ *   - the decision layer's YI and RI over the predicted horizon (controller/decision.py
+ *     `assess_held`) and the lower-level allocation (controller/allocator.py `allocate`).
  *
- * The Python functions are the reference and their docstrings the documentation (eq. 17, eq. 19,
- * eq. 20, Appendix A; the condensed QP of Section 3.5). This file repeats their arithmetic only;
- * the sums of `Prediction.build` are numpy.cumsum's running sums in both.
- * `tests/test_relin_compiled.py` holds the two equal. What keeps the bits equal (as in
+ * The Python functions are the reference and their docstrings the documentation (eqs. 13, 15,
+ * 17, 19, 20, Appendix A; Sections 3.4-3.6). This file repeats their arithmetic only;
+ * `tests/test_controller_compiled.py` holds the two equal. What keeps the bits equal (as in
  * sim_ecu/_plant_deriv.c):
  *   - every operation is a C double operation in the Python expression's order (CPython's and
  *     numpy's float64 element-wise operations are the same IEEE operations; no fused
  *     multiply-adds: setup.py passes -ffp-contract=off);
  *   - math.sin and math.cos are CPython's calls of the C library's functions, and x ** 2 its
- *     call of pow(x, 2.0) (not x * x: `py_square`), called here the same way;
+ *     call of pow(x, 2.0) (not x * x: `py_square`), called here the same way; Python's min and
+ *     max and numpy's max are written out;
  *   - nothing here is a sum of products numpy would hand to BLAS (those stay numpy's).
  * Arrays come and go as buffers (numpy's own, no numpy headers needed): float64 or int64,
  * C-contiguous, of the size the caller's Python function would use. Anything else (another
  * type, a size that does not fit, an index out of range, an input or result that is not finite,
- * a zero the Python function would divide by) returns False before or instead of a result, and
- * the caller runs its Python function, which does what it does. */
+ * a zero the Python function would divide by) returns False or None before or instead of a
+ * result, and the caller runs its Python function, which does what it does. */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 #include <string.h>
 
-#ifndef RELIN_SOURCE_SHA256 /* setup.py defines it: the SHA-256 of this file when built */
-#define RELIN_SOURCE_SHA256 ""
+#ifndef KERNELS_SOURCE_SHA256 /* setup.py defines it: the SHA-256 of this file when built */
+#define KERNELS_SOURCE_SHA256 ""
 #endif
 
 /* The vehicle constants `discretize` reads, in the order of `fields()` */
@@ -512,6 +516,147 @@ static PyObject *hessian_values(PyObject *module, PyObject *const *args, Py_ssiz
     return PyBool_FromLong(ok);
 }
 
+/* -- controller/decision.py, controller/allocator.py ---------------------------------------- */
+
+/* numpy.max of n doubles: the largest, NaN if any is NaN */
+static double np_max(const double *v, Py_ssize_t n)
+{
+    double m = v[0];
+    for (Py_ssize_t i = 1; i < n; i++) {
+        if (isnan(m))
+            break;
+        if (isnan(v[i]) || v[i] > m)
+            m = v[i];
+    }
+    return m;
+}
+
+/* horizon_indices(held, dt_inv, beta_dot0, k1, phi_den, phi_dot_den, yi, ri) -> (yi_max, ri_max)
+ * or None: the decision layer over a predicted trajectory held (Np+1, 4) of [beta, yaw rate,
+ * phi_dot, phi] (`decision.assess_held`, Section 3.4): beta_dot by forward differences times
+ * dt_inv, its sample 0 beta_dot0; YI = |beta_dot + k1 beta| at samples 0..Np-1 into yi (eq. 13),
+ * RI = |phi|/phi_den + |phi_dot|/phi_dot_den at 0..Np into ri (eq. 15), and their numpy maxima. */
+static PyObject *horizon_indices(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "horizon_indices(held, dt_inv, beta_dot0, k1, phi_den, phi_dot_den, yi, ri)");
+        return NULL;
+    }
+    double dt_inv, beta_dot0, k1, phi_den, phi_dot_den;
+    if (!get_float(args[1], &dt_inv) || !get_float(args[2], &beta_dot0) || !get_float(args[3], &k1)
+        || !get_float(args[4], &phi_den) || !get_float(args[5], &phi_dot_den))
+        Py_RETURN_NONE;
+    Py_buffer probe;
+    if (PyObject_GetBuffer(args[7], &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    Py_ssize_t samples = probe.len / 8; /* Np + 1 */
+    PyBuffer_Release(&probe);
+    if (samples < 2)
+        Py_RETURN_NONE;
+    Py_buffer v[3];
+    if (!get_view(args[0], &v[0], samples * 4, "d", 0))
+        Py_RETURN_NONE;
+    if (!get_view(args[6], &v[1], samples - 1, "d", 1)) {
+        release(v, 1);
+        Py_RETURN_NONE;
+    }
+    if (!get_view(args[7], &v[2], samples, "d", 1)) {
+        release(v, 2);
+        Py_RETURN_NONE;
+    }
+    const double *held = v[0].buf;
+    double *yi = v[1].buf, *ri = v[2].buf;
+    for (Py_ssize_t i = 0; i + 1 < samples; i++) {
+        double beta = held[4 * i];
+        double beta_dot = i == 0 ? beta_dot0 : (held[4 * (i + 1)] - beta) * dt_inv;
+        yi[i] = fabs(beta_dot + k1 * beta);
+    }
+    for (Py_ssize_t i = 0; i < samples; i++)
+        ri[i] = fabs(held[4 * i + 3]) / phi_den + fabs(held[4 * i + 2]) / phi_dot_den;
+    double yi_max = np_max(yi, samples - 1), ri_max = np_max(ri, samples);
+    release(v, 3);
+    return Py_BuildValue("(dd)", yi_max, ri_max);
+}
+
+static double py_max2(double a, double b) { return b > a ? b : a; } /* Python's max(a, b) */
+static double py_min2(double a, double b) { return b < a ? b : a; } /* Python's min(a, b) */
+
+/* allocator `_clip` */
+static double clip(double x, double lo, double hi) { return x < lo ? lo : x > hi ? hi : x; }
+
+/* allocator `_side`; 0 where Python would divide by zero (c) */
+static int side(double g, double c, double h_front, double h_rear, double w_front, double w_rear, double *f1_out,
+                double *f2_out)
+{
+    if (c == 0.0)
+        return 0;
+    double lo = py_max2(-h_front, (g - h_rear) / c);
+    double hi = py_min2(h_front, (g + h_rear) / c);
+    double den = w_rear + c * c * w_front;
+    double f1 = den > 0.0 ? c * g * w_front / den : 0.0;
+    if (lo > hi)
+        lo = hi = 0.5 * (lo + hi);
+    f1 = clip(clip(f1, lo, hi), -h_front, h_front);
+    *f1_out = f1;
+    *f2_out = clip(g - c * f1, -h_rear, h_rear);
+    return 1;
+}
+
+/* allocate(fd, dm, delta_f, fz, mu, limits, bs, force_first) -> (f_fl, f_fr, f_rl, f_rr, fx_total,
+ * mz, residual_fx, residual_mz, limited) or None: `allocator.allocate` (Section 3.6), the yaw
+ * moment first (force_first False, priority "yaw") or the force; fz and limits tuples of four. */
+static PyObject *allocate(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "allocate(fd, dm, delta_f, fz, mu, limits, bs, force_first)");
+        return NULL;
+    }
+    double fd, dm, delta_f, mu, bs, fz[4], h[4];
+    if (!get_float(args[0], &fd) || !get_float(args[1], &dm) || !get_float(args[2], &delta_f)
+        || !get_float(args[4], &mu) || !get_float(args[6], &bs) || !PyBool_Check(args[7]))
+        Py_RETURN_NONE;
+    PyObject *quads[2] = {args[3], args[5]};
+    double *dst[2] = {fz, h};
+    for (int q = 0; q < 2; q++) {
+        if (!PyTuple_CheckExact(quads[q]) || PyTuple_GET_SIZE(quads[q]) != 4)
+            Py_RETURN_NONE;
+        for (int i = 0; i < 4; i++)
+            if (!get_float(PyTuple_GET_ITEM(quads[q], i), &dst[q][i]))
+                Py_RETURN_NONE;
+    }
+    if (bs == 0.0 || !isfinite(delta_f)) /* Python's division by zero, math.cos(inf)'s error */
+        Py_RETURN_NONE;
+    double c = cos(delta_f);
+    double gl_max = c * h[0] + h[2];
+    double gr_max = c * h[1] + h[3];
+    double m = 2.0 * dm / bs;
+    double m_ach, f_ach;
+    if (args[7] == Py_False) {
+        m_ach = clip(m, -(gl_max + gr_max), gl_max + gr_max);
+        double f_lo = py_max2(m_ach - 2.0 * gl_max, -m_ach - 2.0 * gr_max);
+        double f_hi = py_min2(m_ach + 2.0 * gl_max, 2.0 * gr_max - m_ach);
+        f_ach = clip(fd, f_lo, f_hi);
+    } else {
+        f_ach = clip(fd, -(gl_max + gr_max), gl_max + gr_max);
+        double m_lo = py_max2(-2.0 * gr_max - f_ach, f_ach - 2.0 * gl_max);
+        double m_hi = py_min2(2.0 * gr_max - f_ach, f_ach + 2.0 * gl_max);
+        m_ach = clip(m, m_lo, m_hi);
+    }
+    double g_left = 0.5 * (f_ach - m_ach);
+    double g_right = 0.5 * (f_ach + m_ach);
+    double mu2 = mu * mu;
+    double f_fl, f_fr, f_rl, f_rr;
+    if (!side(g_left, c, h[0], h[2], mu2 * fz[0] * fz[0], mu2 * fz[2] * fz[2], &f_fl, &f_rl)
+        || !side(g_right, c, h[1], h[3], mu2 * fz[1] * fz[1], mu2 * fz[3] * fz[3], &f_fr, &f_rr))
+        Py_RETURN_NONE;
+    double fx_total = (f_fl + f_fr) * c + f_rl + f_rr;
+    double mz = ((f_fr - f_fl) * c + f_rr - f_rl) * 0.5 * bs;
+    return Py_BuildValue("(ddddddddO)", f_fl, f_fr, f_rl, f_rr, fx_total, mz, fd - fx_total, dm - mz,
+                         (m_ach != m || f_ach != fd) ? Py_True : Py_False);
+}
+
 static PyObject *fields(PyObject *module, PyObject *unused)
 {
     static const char *names[] = {"kf", "kr", "a", "b", "m", "iz", "ix", "ms", "hs", "k_phi", "c_phi", "bs", "G"};
@@ -543,20 +688,26 @@ static PyMethodDef methods[] = {
     {"hessian_values", (PyCFunction)(void (*)(void))hessian_values, METH_FASTCALL,
      "hessian_values(h, terms, move_diag, w_fx, null_blocks, w_null, p_flat, scale, px) -> bool: P's values "
      "(CondensedQP.set_cost)."},
+    {"horizon_indices", (PyCFunction)(void (*)(void))horizon_indices, METH_FASTCALL,
+     "horizon_indices(held, dt_inv, beta_dot0, k1, phi_den, phi_dot_den, yi, ri) -> (yi_max, ri_max) or None "
+     "(decision.assess_held)."},
+    {"allocate", (PyCFunction)(void (*)(void))allocate, METH_FASTCALL,
+     "allocate(fd, dm, delta_f, fz, mu, limits, bs, force_first) -> the allocation's values or None "
+     "(allocator.allocate)."},
     {"fields", fields, METH_NOARGS, "The vehicle constants' names, in the order `discretize` takes them."},
     {NULL, NULL, 0, NULL}};
 
-static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_relin",
-                                       "The MPC relinearisation's scalar and element-wise parts, compiled "
-                                       "(controller/_relin.c).",
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_kernels",
+                                       "The controller's scalar and element-wise kernels, compiled "
+                                       "(controller/_kernels.c).",
                                        -1, methods};
 
-PyMODINIT_FUNC PyInit__relin(void)
+PyMODINIT_FUNC PyInit__kernels(void)
 {
     PyObject *m = PyModule_Create(&moduledef);
     if (m == NULL)
         return NULL;
-    if (PyModule_AddStringConstant(m, "source_sha256", RELIN_SOURCE_SHA256) < 0) {
+    if (PyModule_AddStringConstant(m, "source_sha256", KERNELS_SOURCE_SHA256) < 0) {
         Py_DECREF(m);
         return NULL;
     }

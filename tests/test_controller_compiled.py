@@ -1,7 +1,8 @@
-"""The compiled relinearisation (controller/_relin.c) against the Python it repeats: `discretize`
-(controller/model.py) and, in controller/mpc.py, `Prediction.build`'s running sums,
+"""The controller's compiled kernels (controller/_kernels.c) against the Python they repeat:
+`discretize` (controller/model.py); in controller/mpc.py `Prediction.build`'s running sums,
 `Prediction.output_row`, `CondensedQP.set_model`'s A values and `CondensedQP.set_cost`'s P
-values. The same doubles, bit for bit, on random states, the cases handed back to Python, and
+values; the decision layer's indices over the horizon (`decision.assess_held`) and the
+allocation (`allocator.allocate`). The same doubles, bit for bit, on random states, the cases handed back to Python, and
 whole controller runs (every output the same with YRIC_PURE_PYTHON=1). Skipped where the
 extension is not built (no C compiler at install time); `.ci/run` requires it, so CI runs these."""
 
@@ -13,21 +14,22 @@ import random
 import numpy as np
 import pytest
 
-from controller import ControllerConfig, make_controller
+from controller import ControllerConfig, compiled, make_controller
 from controller import model as cm
 from controller.params import DEFAULT
 
-pytestmark = pytest.mark.skipif(cm._relin is None, reason="controller._relin not built (no C compiler)")
+KERNELS = compiled.controller_kernels()
+pytestmark = pytest.mark.skipif(KERNELS is None, reason="controller._kernels not built (no C compiler)")
 
 
 def python_discretize(*args):
     """`discretize` with the compiled path off (its Python statements)."""
-    saved = cm._relin
-    cm._relin = None
+    saved = cm.controller_kernels
+    cm.controller_kernels = lambda: None
     try:
         return cm.discretize(*args)
     finally:
-        cm._relin = saved
+        cm.controller_kernels = saved
 
 
 def same_bits(a, b) -> bool:
@@ -72,10 +74,10 @@ def test_what_the_compiled_discretize_leaves_to_python():
         assert same_bits(cm.discretize(*args), python_discretize(*args))
     with pytest.raises(ValueError):
         cm.discretize(x[:4], u, 0.01, v, 0.001)
-    relin = cm._relin
-    assert relin.discretize(cm._relin_constants(v), x[:4], u, 0.01, 0.001, np.empty(25), np.empty(20),
+    relin = KERNELS
+    assert relin.discretize(cm._kernel_constants(KERNELS, v), x[:4], u, 0.01, 0.001, np.empty(25), np.empty(20),
                             np.empty(5)) is False
-    assert relin.discretize(cm._relin_constants(v), x, u, 0.01, 0.001, np.empty(24), np.empty(20),
+    assert relin.discretize(cm._kernel_constants(KERNELS, v), x, u, 0.01, 0.001, np.empty(24), np.empty(20),
                             np.empty(5)) is False
     with pytest.raises(TypeError):
         relin.discretize(x, u)
@@ -84,7 +86,7 @@ def test_what_the_compiled_discretize_leaves_to_python():
 def test_the_qp_helpers_refuse_what_does_not_fit():
     """Indices out of range, wrong types or sizes: False (the Python statements run), nothing
     written where an index is out of range."""
-    relin = cm._relin
+    relin = KERNELS
     cs = np.arange(3 * 16, dtype=float).reshape(3, 4, 4)
     out = np.zeros((2, 4, 4))
     assert relin.pair_differences(cs, np.array([2, 1]), np.array([0, 0]), out) is True
@@ -117,6 +119,85 @@ def test_the_qp_helpers_refuse_what_does_not_fit():
         relin.hessian_values(h, [(g, 2.0)], np.ones(2), 0.5, np.ones((2, 2)), 0.0, np.array([0]), 2.0, px)
 
 
+def python_path(module, fn, *args, **kw):
+    """`fn` of `module` with the compiled kernels off (its Python statements)."""
+    saved = module.controller_kernels
+    module.controller_kernels = lambda: None
+    try:
+        return fn(*args, **kw)
+    finally:
+        module.controller_kernels = saved
+
+
+def assessment_bits(a) -> list:
+    return [a.yaw_index.tobytes(), a.roll_index.tobytes(), np.float64(a.c1).tobytes(), a.yaw_unstable,
+            a.roll_unstable, np.float64(a.yaw_index_max).tobytes(), np.float64(a.roll_index_max).tobytes()]
+
+
+def test_the_decision_layers_indices_give_the_python_bits():
+    """`decision.assess_held` on random predicted trajectories (some beyond the criteria, some with
+    a NaN): YI and RI at every sample, their maxima and the two flags, bit for bit."""
+    from controller import decision
+
+    stab = DEFAULT.stability
+    rng = random.Random(5)
+    unstable = [0, 0]
+    for _ in range(5000):
+        n = rng.choice([2, 11, 51])
+        k = rng.choice([0.05, 0.2, 1.0])  # inside both criteria mostly, about them, beyond them
+        held = np.array([[rng.gauss(0.0, 0.04 * k), rng.gauss(0.0, 0.5), rng.gauss(0.0, 0.3 * k), rng.gauss(0.0, 0.08 * k)]
+                         for _ in range(n)])
+        if rng.random() < 0.05:
+            held[rng.randrange(n), rng.randrange(4)] = np.nan
+        args = (held, rng.gauss(0.0, 0.3 * k), 1.0 / rng.choice([0.001, 0.002]), rng.uniform(0.2, 1.2), stab)
+        fast = decision.assess_held(*args)
+        slow = python_path(decision, decision.assess_held, *args)
+        assert assessment_bits(fast) == assessment_bits(slow), args
+        unstable[0] += fast.yaw_unstable
+        unstable[1] += fast.roll_unstable
+    assert min(unstable) > 500 and max(unstable) < 4500  # both ways of both criteria
+    # what does not fit the kernel: the Python statements (a float32 trajectory, a short one)
+    held = np.zeros((3, 4), dtype=np.float32)
+    assert assessment_bits(decision.assess_held(held, 0.1, 1000.0, 0.8, stab)) == assessment_bits(
+        python_path(decision, decision.assess_held, held, 0.1, 1000.0, 0.8, stab))
+    assert KERNELS.horizon_indices(np.zeros((1, 4)), 1.0, 0.0, 1.0, 1.0, 1.0, np.empty(0), np.empty(1)) is None
+
+
+def allocation_bits(a) -> list:
+    return [np.array(a.fx).tobytes(), np.float64(a.fx_total).tobytes(), np.float64(a.mz).tobytes(),
+            np.float64(a.residual_fx).tobytes(), np.float64(a.residual_mz).tobytes(), a.limited]
+
+
+def test_the_allocation_gives_the_python_bits():
+    """`allocator.allocate` on random demands, loads and limits (within reach and beyond it, a
+    wheel unavailable or unloaded, both priorities): the four forces, the achieved force and
+    moment, the residuals and the flag, bit for bit; what it leaves to Python."""
+    from controller import allocator
+
+    rng = random.Random(6)
+    limited = 0
+    for _ in range(20000):
+        fz = tuple(rng.choice([rng.uniform(500.0, 9000.0), 0.0]) for _ in range(4))
+        limits = tuple(rng.choice([rng.uniform(0.0, 6000.0), 0.0, 3000.0]) for _ in range(4))
+        args = (rng.uniform(-9000.0, 9000.0), rng.choice([rng.uniform(-8000.0, 8000.0), 0.0]),
+                rng.uniform(-0.5, 0.5), fz, rng.uniform(0.2, 1.2), limits, 1.6)
+        priority = rng.choice(["yaw", "force"])
+        fast = allocator.allocate(*args, priority)
+        assert allocation_bits(fast) == allocation_bits(python_path(allocator, allocator.allocate, *args, priority))
+        limited += fast.limited
+    assert 2000 < limited < 18000
+    ok = (1000.0, 200.0, 0.1, (4000.0,) * 4, 0.8, (3000.0,) * 4, 1.6)
+    with pytest.raises(ZeroDivisionError):  # bs = 0: Python's error
+        allocator.allocate(*ok[:6], 0.0)
+    with pytest.raises(ValueError):
+        allocator.allocate(*ok, "none")
+    for args in ((*ok[:3], [4000.0] * 4, *ok[4:]), (*ok[:2], np.float64(0.1), *ok[3:]), (*ok[:2], float("nan"), *ok[3:]),
+                 (*ok[:5], (3000.0, 3000.0, 3000, 3000.0), 1.6)):
+        assert allocation_bits(allocator.allocate(*args)) == allocation_bits(
+            python_path(allocator, allocator.allocate, *args))
+    assert KERNELS.allocate(*ok, "yaw") is None
+
+
 CONFIGS = {
     "yric 5 ms (the default)": {},
     "yric 1 ms, refresh 5 (hil perf --controller-only)": {"period": 0.001, "mpc_dt": 0.001, "np": 50, "nc": 10,
@@ -147,7 +228,7 @@ def test_whole_controller_runs_are_the_same_with_and_without_it(name, trajectory
         else:
             monkeypatch.delenv("YRIC_PURE_PYTHON", raising=False)
         ctl = make_controller(DEFAULT, ControllerConfig(**kw))
-        assert (ctl._pred._relin is None) is pure and (ctl.qp._relin is None) is pure
+        assert (ctl._pred._kernels is None) is pure and (ctl.qp._kernels is None) is pure
         outs = [ctl.step(st) for st in trajectory]
         return ([(o.torque, o.diagnostics.get("fx_mpc"), o.ltr_pred, o.mode) for o in outs],
                 ctl.stats.refreshes, ctl.stats.qp_solves)
