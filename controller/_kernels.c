@@ -73,6 +73,24 @@ static int get_float(PyObject *o, double *out)
     return 1;
 }
 
+/* A Python float or int as a double (an int as Python's arithmetic converts it); 0 for anything
+ * else or an int too large for a double (no error set). */
+static int get_number(PyObject *o, double *out)
+{
+    if (PyFloat_Check(o)) {
+        *out = PyFloat_AS_DOUBLE(o);
+        return 1;
+    }
+    if (!PyLong_CheckExact(o))
+        return 0;
+    *out = PyLong_AsDouble(o);
+    if (*out == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        return 0;
+    }
+    return 1;
+}
+
 static int all_finite(const double *v, Py_ssize_t n)
 {
     for (Py_ssize_t i = 0; i < n; i++)
@@ -606,7 +624,8 @@ static int side(double g, double c, double h_front, double h_rear, double w_fron
 
 /* allocate(fd, dm, delta_f, fz, mu, limits, bs, force_first) -> (f_fl, f_fr, f_rl, f_rr, fx_total,
  * mz, residual_fx, residual_mz, limited) or None: `allocator.allocate` (Section 3.6), the yaw
- * moment first (force_first False, priority "yaw") or the force; fz and limits tuples of four. */
+ * moment first (force_first False, priority "yaw") or the force; fz and limits tuples of four
+ * numbers (the loads may be ints, as decoded: Python converts them in the products too). */
 static PyObject *allocate(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 8) {
@@ -623,7 +642,7 @@ static PyObject *allocate(PyObject *module, PyObject *const *args, Py_ssize_t na
         if (!PyTuple_CheckExact(quads[q]) || PyTuple_GET_SIZE(quads[q]) != 4)
             Py_RETURN_NONE;
         for (int i = 0; i < 4; i++)
-            if (!get_float(PyTuple_GET_ITEM(quads[q], i), &dst[q][i]))
+            if (!get_number(PyTuple_GET_ITEM(quads[q], i), &dst[q][i]))
                 Py_RETURN_NONE;
     }
     if (bs == 0.0 || !isfinite(delta_f)) /* Python's division by zero, math.cos(inf)'s error */

@@ -177,7 +177,7 @@ def test_the_allocation_gives_the_python_bits():
     rng = random.Random(6)
     limited = 0
     for _ in range(20000):
-        fz = tuple(rng.choice([rng.uniform(500.0, 9000.0), 0.0]) for _ in range(4))
+        fz = tuple(rng.choice([rng.uniform(500.0, 9000.0), 0.0, rng.randrange(0, 9000)]) for _ in range(4))
         limits = tuple(rng.choice([rng.uniform(0.0, 6000.0), 0.0, 3000.0]) for _ in range(4))
         args = (rng.uniform(-9000.0, 9000.0), rng.choice([rng.uniform(-8000.0, 8000.0), 0.0]),
                 rng.uniform(-0.5, 0.5), fz, rng.uniform(0.2, 1.2), limits, 1.6)
@@ -195,6 +195,8 @@ def test_the_allocation_gives_the_python_bits():
                  (*ok[:5], (3000.0, 3000.0, 3000, 3000.0), 1.6)):
         assert allocation_bits(allocator.allocate(*args)) == allocation_bits(
             python_path(allocator, allocator.allocate, *args))
+    with pytest.raises(OverflowError):  # a load no double holds: Python's error
+        allocator.allocate(*ok[:3], (4000, 4000, 2**1100, 4000), *ok[4:])
     assert KERNELS.allocate(*ok, "yaw") is None
 
 
