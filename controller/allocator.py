@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.compiled import controller_kernels
+from controller.compiled import LOOK_UP, controller_kernels
 from controller.params import MotorParams
 
 Quad = tuple[float, float, float, float]
@@ -102,11 +102,15 @@ def allocate(
     limits: Quad,
     bs: float,
     priority: str = "yaw",
+    *,
+    kernels=LOOK_UP,
 ) -> Allocation:
     """Section 3.6: distribute the total force Fd and the yaw moment dM over the four wheels,
     minimising the sum of squared tyre utilisations within `limits` (see module docstring).
-    Compiled where controller/_kernels.c is built (the same doubles)."""
-    kernels = controller_kernels()
+    Compiled where controller/_kernels.c is built (the same doubles; `kernels` as in
+    `controller.model.discretize`)."""
+    if kernels is LOOK_UP:
+        kernels = controller_kernels()
     if kernels is not None and (priority == "yaw" or priority == "force"):
         r = kernels.allocate(fd, dm, delta_f, fz, mu, limits, bs, priority == "force")
         if r is not None:

@@ -38,6 +38,9 @@ def pure_python() -> bool:
 
 _kernels: ModuleType | None = None
 _kernels_loaded = False
+# The default of a `kernels` argument: look the kernels up (`controller_kernels`) at the call. A
+# caller that decided once (the controller, at its construction) passes what it decided.
+LOOK_UP = object()
 
 
 def controller_kernels() -> ModuleType | None:

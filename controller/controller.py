@@ -53,6 +53,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from controller.allocator import allocate, equal_split, wheel_force_limits, yaw_moment
+from controller.compiled import controller_kernels
 from controller.decision import LTR_WEIGHT_FORMULAS, assess_held, mode_weights
 from controller.delay import DelayCompensator
 from controller.decision import select_mode as _select_mode
@@ -366,6 +367,8 @@ class Controller:
         self._rate = config.fx_rate_max if config.fx_rate_max is not None else motor_force_rate_limit(params)
         self._decay = math.exp(-config.period / config.fallback_tau)
         self.stats = ControllerStats()
+        # the compiled kernels (controller/_kernels.c) or None, decided once (YRIC_PURE_PYTHON=1 now)
+        self._kernels = controller_kernels()
         self._delay = None
         if config.delay_compensation and config.kind != "off":
             self._delay = DelayCompensator(config.mpc_dt, config.sensor_delay, config.command_delay,
@@ -454,7 +457,8 @@ class Controller:
         if cfg.kind == "off":
             return self._no_control_output(state, limits, t0)
 
-        ref = allocate(state.fx_demand, 0.0, state.delta_f, state.fz, state.mu, limits, v.bs, cfg.allocator_priority)
+        ref = allocate(state.fx_demand, 0.0, state.delta_f, state.fz, state.mu, limits, v.bs, cfg.allocator_priority,
+                       kernels=self._kernels)
         u_ref = np.array(ref.fx)
         ltr_now = self._ltr_now(state)
         if state.vx < cfg.vx_min:
@@ -469,7 +473,7 @@ class Controller:
         x = np.array([state.vx, state.beta, state.yaw_rate, state.phi_dot, state.phi])
         refreshed = False
         if not self._model_valid or self._since_refresh >= cfg.refresh_every:
-            ad, bd, f0 = discretize(x, self._u_applied, state.delta_f, v, cfg.mpc_dt)
+            ad, bd, f0 = discretize(x, self._u_applied, state.delta_f, v, cfg.mpc_dt, kernels=self._kernels)
             if cfg.prediction_correction == "measured":
                 f0 = f0 + measured_offset(x, f0, state.ay, state.ax, v)
             self._pred.build(ad, bd, f0, x, self._u_applied)
@@ -494,7 +498,7 @@ class Controller:
         # Decision layer over the predicted horizon (Section 3.4).
         # beta_dot: measured now (sample 0), from the prediction after (forward differences).
         a = assess_held(held, sideslip_rate(state.vx, state.beta, state.yaw_rate, state.ay, state.ax),
-                        1.0 / cfg.mpc_dt, state.mu, p.stability)
+                        1.0 / cfg.mpc_dt, state.mu, p.stability, kernels=self._kernels)
         decided = _select_mode(a.yaw_unstable, a.roll_unstable)
         # The paper's DYC (ControllerConfig.dyc_reading "paper"): the yaw weights at every step.
         mode = Mode.YAW if cfg.kind == "dyc" and cfg.dyc_reading == "paper" else decided
@@ -549,7 +553,8 @@ class Controller:
             return self._fallback(state, res.status, SolverStatus.FAILED, t0, limits=limits)
         u0 = np.minimum(np.maximum(res.u0, lo0), hi0)
         dm = float(yaw_moment(u0, state.delta_f, v.bs))
-        alloc = allocate(state.fx_demand, dm, state.delta_f, state.fz, state.mu, limits, v.bs, cfg.allocator_priority)
+        alloc = allocate(state.fx_demand, dm, state.delta_f, state.fz, state.mu, limits, v.bs, cfg.allocator_priority,
+                         kernels=self._kernels)
         self._u_prev_mpc = u0
         self._dm_last = dm
         extra.update(iterations=res.iterations, qp_status=res.status, slack=res.slack,

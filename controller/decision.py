@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.compiled import controller_kernels
+from controller.compiled import LOOK_UP, controller_kernels
 from controller.params import StabilityParams
 from controller.stability import roll_index, yaw_index
 from controller.types import Mode
@@ -70,13 +70,15 @@ def assess_horizon(beta, beta_dot, phi, phi_dot, mu: float, stability: Stability
     return HorizonAssessment(yi, ri, c1, yi_max >= c1, ri_max >= 1.0, yi_max, ri_max)
 
 
-def assess_held(held: np.ndarray, beta_dot0: float, dt_inv: float, mu: float,
-                stability: StabilityParams) -> HorizonAssessment:
+def assess_held(held: np.ndarray, beta_dot0: float, dt_inv: float, mu: float, stability: StabilityParams, *,
+                kernels=LOOK_UP) -> HorizonAssessment:
     """`assess_horizon` over a predicted trajectory `held` (Np+1, 4) of [beta, yaw rate, phi_dot,
     phi] at the MPC's samples (Section 3.4): beta_dot measured at sample 0 (`beta_dot0`), from the
     prediction after (forward differences times dt_inv = 1/T); YI at samples 0..Np-1, RI at
-    0..Np. Compiled where controller/_kernels.c is built (the same doubles)."""
-    kernels = controller_kernels()
+    0..Np. Compiled where controller/_kernels.c is built (the same doubles; `kernels` as in
+    `controller.model.discretize`)."""
+    if kernels is LOOK_UP:
+        kernels = controller_kernels()
     if kernels is not None:
         k1, c1 = stability.k1(mu), stability.c1(mu)
         sf = stability.safety_factor

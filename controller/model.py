@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from controller.compiled import controller_kernels
+from controller.compiled import LOOK_UP, controller_kernels
 from controller.params import G, VehicleParams
 
 N_STATE = 5
@@ -218,12 +218,14 @@ def _kernel_constants(kernels, vehicle: VehicleParams) -> np.ndarray:
     return _constants_of[1]
 
 
-def discretize(x, u, delta_f: float, vehicle: VehicleParams, dt: float):
+def discretize(x, u, delta_f: float, vehicle: VehicleParams, dt: float, *, kernels=LOOK_UP):
     """Forward-Euler discretisation about (x0, u0) (eq. 20, Appendix A):
 
     x[k+1] - x0 = Ad (x[k] - x0) + Bd (u[k] - u0) + dt * f(x0, u0),
-    Ad = I + dt * df/dx, Bd = dt * df/du.  Returns (Ad, Bd, f0)."""
-    kernels = controller_kernels()  # its compiled twin (controller/_kernels.c), or None
+    Ad = I + dt * df/dx, Bd = dt * df/du.  Returns (Ad, Bd, f0). `kernels`: the compiled twin's
+    module (controller/_kernels.c) or None, looked up if not given."""
+    if kernels is LOOK_UP:
+        kernels = controller_kernels()
     if kernels is not None:
         ad, bd, f0 = np.empty((N_STATE, N_STATE)), np.empty((N_STATE, N_INPUT)), np.empty(N_STATE)
         if kernels.discretize(_kernel_constants(kernels, vehicle), x, u, delta_f, dt, ad, bd, f0):

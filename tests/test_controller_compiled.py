@@ -230,7 +230,7 @@ def test_whole_controller_runs_are_the_same_with_and_without_it(name, trajectory
         else:
             monkeypatch.delenv("YRIC_PURE_PYTHON", raising=False)
         ctl = make_controller(DEFAULT, ControllerConfig(**kw))
-        assert (ctl._pred._kernels is None) is pure and (ctl.qp._kernels is None) is pure
+        assert (ctl._kernels is None) is pure and (ctl._pred._kernels is None) is pure and (ctl.qp._kernels is None) is pure
         outs = [ctl.step(st) for st in trajectory]
         return ([(o.torque, o.diagnostics.get("fx_mpc"), o.ltr_pred, o.mode) for o in outs],
                 ctl.stats.refreshes, ctl.stats.qp_solves)
