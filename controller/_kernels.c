@@ -534,6 +534,244 @@ static PyObject *hessian_values(PyObject *module, PyObject *const *args, Py_ssiz
     return PyBool_FromLong(ok);
 }
 
+/* numpy.maximum / numpy.minimum of two doubles: NaN if either is NaN. *tie is set where the two
+ * are zeros of different signs (which of them numpy returns is its implementation's choice):
+ * the caller then hands the call back. */
+static double np_maximum(double a, double b, int *tie)
+{
+    if (isnan(a))
+        return a;
+    if (isnan(b))
+        return b;
+    if (a == b && signbit(a) != signbit(b))
+        *tie = 1;
+    return a >= b ? a : b;
+}
+
+static double np_minimum(double a, double b, int *tie)
+{
+    if (isnan(a))
+        return a;
+    if (isnan(b))
+        return b;
+    if (a == b && signbit(a) != signbit(b))
+        *tie = 1;
+    return a <= b ? a : b;
+}
+
+/* A view of a buffer whose size the caller does not know in advance: its length in items. */
+static Py_ssize_t items_of(PyObject *o)
+{
+    Py_buffer probe;
+    if (PyObject_GetBuffer(o, &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        return -1;
+    }
+    Py_ssize_t n = probe.len / 8;
+    PyBuffer_Release(&probe);
+    return n;
+}
+
+static int get_index(PyObject *o, Py_ssize_t *out)
+{
+    if (!PyLong_CheckExact(o))
+        return 0;
+    *out = PyLong_AsSsize_t(o);
+    if (*out == -1 && PyErr_Occurred()) {
+        PyErr_Clear();
+        return 0;
+    }
+    return 1;
+}
+
+/* input_bounds(limits, u_prev, r0, du_max, scale, l, u, rb, nu, r_rate_end, lo0, hi0, prev) -> bool:
+ * the input rows of the QP's bounds (`_QPBase.input_bounds`): lo = -limits, hi = limits; prev =
+ * u_prev within them, lo0 = max(lo, prev - r0), hi0 = min(hi, prev + r0) (numpy's maximum and
+ * minimum; into the buffers lo0, hi0, prev of four); then in l and u the box of every move
+ * (rows rb .. rb + nu: lo, hi times scale), the first move's window (rows rb .. rb + 4: lo0, hi0
+ * times scale) and the rate rows rb + nu .. r_rate_end (-du_max, du_max times scale). */
+static PyObject *input_bounds(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 13) {
+        PyErr_SetString(PyExc_TypeError,
+                        "input_bounds(limits, u_prev, r0, du_max, scale, l, u, rb, nu, r_rate_end, lo0, hi0, prev)");
+        return NULL;
+    }
+    double lim[4], r0, du_max, scale;
+    Py_ssize_t rb, nu, r_end;
+    if (!PyTuple_CheckExact(args[0]) || PyTuple_GET_SIZE(args[0]) != 4)
+        Py_RETURN_FALSE;
+    for (int i = 0; i < 4; i++)
+        if (!get_float(PyTuple_GET_ITEM(args[0], i), &lim[i])) /* an int limit: -0 is not -0.0 in numpy */
+            Py_RETURN_FALSE;
+    if (!get_float(args[2], &r0) || !get_float(args[3], &du_max) || !get_float(args[4], &scale)
+        || !get_index(args[7], &rb) || !get_index(args[8], &nu) || !get_index(args[9], &r_end))
+        Py_RETURN_FALSE;
+    Py_ssize_t m = items_of(args[5]);
+    if (m < 0 || rb < 0 || nu < 4 || nu % 4 != 0 || rb + nu > r_end || r_end > m)
+        Py_RETURN_FALSE;
+    Py_buffer v[6];
+    const PyObject *objs[6] = {args[1], args[5], args[6], args[10], args[11], args[12]};
+    const Py_ssize_t sizes[6] = {4, m, m, 4, 4, 4};
+    int held = 0;
+    for (; held < 6; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], sizes[held], "d", held >= 1)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *u_prev = v[0].buf;
+    double *l = v[1].buf, *u = v[2].buf, *lo0 = v[3].buf, *hi0 = v[4].buf, *prev = v[5].buf;
+    double lo[4], hi[4], a[4], b[4], p[4];
+    int tie = 0;
+    for (int i = 0; i < 4; i++) {
+        lo[i] = -lim[i];
+        hi[i] = lim[i];
+        p[i] = np_minimum(np_maximum(u_prev[i], lo[i], &tie), hi[i], &tie);
+        a[i] = np_maximum(lo[i], p[i] - r0, &tie);
+        b[i] = np_minimum(hi[i], p[i] + r0, &tie);
+    }
+    if (!tie) {
+        for (int i = 0; i < 4; i++) {
+            lo0[i] = a[i];
+            hi0[i] = b[i];
+            prev[i] = p[i];
+        }
+        for (Py_ssize_t k = 0; k < nu; k++) {
+            l[rb + k] = lo[k % 4] * scale;
+            u[rb + k] = hi[k % 4] * scale;
+        }
+        for (int i = 0; i < 4; i++) {
+            l[rb + i] = a[i] * scale;
+            u[rb + i] = b[i] * scale;
+        }
+        double l_rate = -du_max * scale, u_rate = du_max * scale;
+        for (Py_ssize_t k = rb + nu; k < r_end; k++) {
+            l[k] = l_rate;
+            u[k] = u_rate;
+        }
+    }
+    release(v, 6);
+    return PyBool_FromLong(!tie);
+}
+
+/* qp_errors(free, c0, c1, yaw_rate_ref, ltr_samples, ltr_max, err, l, u, r_hi, r_lo) -> bool: the
+ * vectors of `CondensedQP.solve` before its products, from the free response free (Np+1, 4):
+ * err (3, Np) = [beta, yaw rate - yaw_rate_ref, LTR = c0 phi_dot + c1 phi] at samples 1..Np,
+ * then the LTR bounds (`set_ltr_bounds`): u[r_hi + j] = ltr_max - LTR[ltr_samples[j]],
+ * l[r_lo + j] = -ltr_max - LTR[ltr_samples[j]], j < r_lo - r_hi. */
+static PyObject *qp_errors(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "qp_errors(free, c0, c1, yaw_rate_ref, ltr_samples, ltr_max, err, l, u, r_hi, r_lo)");
+        return NULL;
+    }
+    double c0, c1, ref, ltr_max;
+    Py_ssize_t r_hi, r_lo;
+    if (!get_float(args[1], &c0) || !get_float(args[2], &c1) || !get_float(args[3], &ref)
+        || !get_float(args[5], &ltr_max) || !get_index(args[9], &r_hi) || !get_index(args[10], &r_lo))
+        Py_RETURN_FALSE;
+    Py_ssize_t np_ = items_of(args[0]) / 4 - 1, n_ltr = r_lo - r_hi, m = items_of(args[7]);
+    if (np_ < 1 || n_ltr < 0 || r_hi < 0 || r_lo + n_ltr > m || items_of(args[4]) != n_ltr)
+        Py_RETURN_FALSE;
+    Py_buffer v[5];
+    const PyObject *objs[5] = {args[0], args[4], args[6], args[7], args[8]};
+    const Py_ssize_t sizes[5] = {(np_ + 1) * 4, n_ltr, 3 * np_, m, m};
+    const char *codes[5] = {"d", "lq", "d", "d", "d"};
+    int held = 0;
+    for (; held < 5; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], sizes[held], codes[held], held >= 2)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *free_ = v[0].buf;
+    const long long *samples = v[1].buf;
+    double *err = v[2].buf, *l = v[3].buf, *u = v[4].buf;
+    int ok = 1;
+    for (Py_ssize_t j = 0; j < n_ltr && ok; j++)
+        ok = samples[j] >= 0 && samples[j] < np_;
+    if (ok) {
+        for (Py_ssize_t i = 0; i < np_; i++) {
+            const double *y = free_ + 4 * (i + 1);
+            err[i] = y[0];
+            err[np_ + i] = y[1] - ref;
+            err[2 * np_ + i] = y[2] * c0 + y[3] * c1;
+        }
+        for (Py_ssize_t j = 0; j < n_ltr; j++) {
+            double ltr = err[2 * np_ + samples[j]];
+            u[r_hi + j] = ltr_max - ltr;
+            l[r_lo + j] = -ltr_max - ltr;
+        }
+    }
+    release(v, 5);
+    return PyBool_FromLong(ok);
+}
+
+/* qp_gradient(qu, move_weight, ur, slack_linear, q) -> bool: `CondensedQP.solve`'s gradient after
+ * its product qu = S Theta^T Q (y - y_d) (the first nu entries of q): qu[4 j + c] -=
+ * move_weight[j] ur[c] (ur = u_ref R), qu *= 2, q[nu] = slack_linear. */
+static PyObject *qp_gradient(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "qp_gradient(qu, move_weight, ur, slack_linear, q)");
+        return NULL;
+    }
+    double slack_linear;
+    if (!get_float(args[3], &slack_linear))
+        Py_RETURN_FALSE;
+    Py_ssize_t nc = items_of(args[1]), n = items_of(args[4]);
+    if (nc < 1 || n != 4 * nc + 1)
+        Py_RETURN_FALSE;
+    Py_buffer v[3];
+    const PyObject *objs[3] = {args[1], args[2], args[4]};
+    const Py_ssize_t sizes[3] = {nc, 4, n};
+    int held = 0;
+    for (; held < 3; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], sizes[held], "d", held == 2)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *mw = v[0].buf, *ur = v[1].buf;
+    double *q = v[2].buf;
+    for (Py_ssize_t j = 0; j < nc; j++)
+        for (int c = 0; c < 4; c++)
+            q[4 * j + c] = (q[4 * j + c] - mw[j] * ur[c]) * 2.0;
+    q[4 * nc] = slack_linear;
+    release(v, 3);
+    Py_RETURN_TRUE;
+}
+
+/* clip_bounds(l, u, l_c, u_c, inf) -> bool: l_c = numpy.minimum(numpy.maximum(l, -inf), inf), the
+ * same of u into u_c (`_QPBase._update`: OSQP's bounds within +-OSQP_INFTY). */
+static PyObject *clip_bounds(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "clip_bounds(l, u, l_c, u_c, inf)");
+        return NULL;
+    }
+    double inf;
+    if (!get_float(args[4], &inf) || !(inf > 0.0))
+        Py_RETURN_FALSE;
+    Py_ssize_t m = items_of(args[0]);
+    if (m < 0)
+        Py_RETURN_FALSE;
+    Py_buffer v[4];
+    int held = 0;
+    for (; held < 4; held++)
+        if (!get_view(args[held], &v[held], m, "d", held >= 2)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    int tie = 0; /* cannot be set: -inf and inf are not zeros */
+    for (int k = 0; k < 2; k++) {
+        const double *src = v[k].buf;
+        double *dst = v[2 + k].buf;
+        for (Py_ssize_t i = 0; i < m; i++)
+            dst[i] = np_minimum(np_maximum(src[i], -inf, &tie), inf, &tie);
+    }
+    release(v, 4);
+    Py_RETURN_TRUE;
+}
+
 /* -- controller/decision.py, controller/allocator.py ---------------------------------------- */
 
 /* numpy.max of n doubles: the largest, NaN if any is NaN */
@@ -707,6 +945,15 @@ static PyMethodDef methods[] = {
     {"hessian_values", (PyCFunction)(void (*)(void))hessian_values, METH_FASTCALL,
      "hessian_values(h, terms, move_diag, w_fx, null_blocks, w_null, p_flat, scale, px) -> bool: P's values "
      "(CondensedQP.set_cost)."},
+    {"input_bounds", (PyCFunction)(void (*)(void))input_bounds, METH_FASTCALL,
+     "input_bounds(limits, u_prev, r0, du_max, scale, l, u, rb, nu, r_rate_end, lo0, hi0, prev) -> bool "
+     "(_QPBase.input_bounds)."},
+    {"qp_errors", (PyCFunction)(void (*)(void))qp_errors, METH_FASTCALL,
+     "qp_errors(free, c0, c1, yaw_rate_ref, ltr_samples, ltr_max, err, l, u, r_hi, r_lo) -> bool (CondensedQP.solve)."},
+    {"qp_gradient", (PyCFunction)(void (*)(void))qp_gradient, METH_FASTCALL,
+     "qp_gradient(qu, move_weight, ur, slack_linear, q) -> bool (CondensedQP.solve)."},
+    {"clip_bounds", (PyCFunction)(void (*)(void))clip_bounds, METH_FASTCALL,
+     "clip_bounds(l, u, l_c, u_c, inf) -> bool (_QPBase._update)."},
     {"horizon_indices", (PyCFunction)(void (*)(void))horizon_indices, METH_FASTCALL,
      "horizon_indices(held, dt_inv, beta_dot0, k1, phi_den, phi_dot_den, yi, ri) -> (yi_max, ri_max) or None "
      "(decision.assess_held)."},

@@ -537,13 +537,8 @@ class Controller:
             self.qp.set_cost(qp_weights, cfg.angle_scale, cfg.ltr_slack_weight, cfg.ltr_slack_linear)
             self._cost_key = cost_key
             self._weights = weights
-        lo = -np.array(limits)
-        hi = np.array(limits)
-        r0 = self._rate * cfg.period
-        prev = np.minimum(np.maximum(self._u_prev_mpc, lo), hi)
-        lo0 = np.maximum(lo, prev - r0)
-        hi0 = np.minimum(hi, prev + r0)
-        self.qp.set_bounds(lo, hi, lo0, hi0, self._rate * cfg.hold * cfg.mpc_dt)
+        lo0, hi0, prev = self.qp.input_bounds(limits, self._u_prev_mpc, self._rate * cfg.period,
+                                              self._rate * cfg.hold * cfg.mpc_dt)
         if not self._qp_warm:
             self.qp.warm_start_moves(prev)
         res = self.qp.solve(pred, z0, free, omega_d, u_ref, cfg.ltr_max)

@@ -461,6 +461,26 @@ class _QPBase:
         l_rate[:] = -du_max * s
         u_rate[:] = du_max * s
 
+    def input_bounds(self, limits, u_prev: np.ndarray, r0: float, du_max: float):
+        """The input rows of the bounds from the wheel force limits (N, four; the box -limits ..
+        limits), the previous move u_prev (N) and the rate limit per controller period r0 and
+        per move du_max (N): `set_bounds` with the first move's window u_prev within the box
+        +- r0. Returns (lo0, hi0, prev) of that window (N). Compiled where
+        controller/_kernels.c is built (the same doubles)."""
+        kernels = self._kernels
+        if kernels is not None:
+            lo0, hi0, prev = np.empty(N_INPUT), np.empty(N_INPUT), np.empty(N_INPUT)
+            if kernels.input_bounds(limits, u_prev, r0, du_max, 1.0 / FORCE_SCALE, self.l, self.u, self._r_box,
+                                    self.nu, self._r_hi, lo0, hi0, prev):
+                return lo0, hi0, prev
+        lo = -np.array(limits)
+        hi = np.array(limits)
+        prev = np.minimum(np.maximum(u_prev, lo), hi)
+        lo0 = np.maximum(lo, prev - r0)
+        hi0 = np.minimum(hi, prev + r0)
+        self.set_bounds(lo, hi, lo0, hi0, du_max)
+        return lo0, hi0, prev
+
     def set_ltr_bounds(self, ltr_free: np.ndarray, ltr_max: float) -> None:
         """`ltr_free`: LTR at the constrained samples without the moves' contribution."""
         self.u[self._r_hi : self._r_lo] = ltr_max - ltr_free
@@ -474,8 +494,9 @@ class _QPBase:
             self.solver.update(**kwargs)
             return
         # = np.clip(x, -INF, INF), as two ufunc calls (np.clip's Python layers cost more here)
-        np.minimum(np.maximum(self.l, -_INF, out=self._l_c), _INF, out=self._l_c)
-        np.minimum(np.maximum(self.u, -_INF, out=self._u_c), _INF, out=self._u_c)
+        if self._kernels is None or not self._kernels.clip_bounds(self.l, self.u, self._l_c, self._u_c, _INF):
+            np.minimum(np.maximum(self.l, -_INF, out=self._l_c), _INF, out=self._l_c)
+            np.minimum(np.maximum(self.u, -_INF, out=self._u_c), _INF, out=self._u_c)
         ext.update_data_vec(q=kwargs["q"], l=self._l_c, u=self._u_c)
         if "Px" in kwargs or "Ax" in kwargs:
             ext.update_data_mat(P_x=kwargs.get("Px"), P_i=None, A_x=kwargs.get("Ax"), A_i=None)
@@ -729,19 +750,26 @@ class CondensedQP(_QPBase):
     def solve(self, pred: Prediction, z0: np.ndarray, free: np.ndarray, yaw_rate_ref: float, u_ref: np.ndarray,
               ltr_max: float) -> QPResult:
         """`free`: outputs (Np+1, 4) with zero input (Prediction.free(z0)); `u_ref` in N."""
-        y = free[1:]
         err = self._err
-        ltr_free_all = np.add(np.multiply(y[:, 2], self.c_ltr[0], out=err[2]), y[:, 3] * self.c_ltr[1], out=err[2])
-        self.set_ltr_bounds(ltr_free_all[self.ltr_samples], ltr_max)
+        kernels = self._kernels  # the compiled twins of the element-wise parts (controller/_kernels.c), or None
+        if kernels is None or not kernels.qp_errors(free, self.c_ltr[0], self.c_ltr[1], yaw_rate_ref,
+                                                    self.ltr_samples, ltr_max, err, self.l, self.u, self._r_hi,
+                                                    self._r_lo):
+            y = free[1:]
+            np.add(np.multiply(y[:, 2], self.c_ltr[0], out=err[2]), y[:, 3] * self.c_ltr[1], out=err[2])
+            self.set_ltr_bounds(err[2][self.ltr_samples], ltr_max)
+            err[0] = y[:, 0]
+            np.subtract(y[:, 1], yaw_rate_ref, out=err[1])
+        ltr_free_all = err[2]
         q = self.q
         qu = q[: self.nu]
-        err[0] = y[:, 0]
-        np.subtract(y[:, 1], yaw_rate_ref, out=err[1])
         np.matmul(self._g_rows.T, self._err_flat, out=qu)  # S Theta^T Q (y - y_d)
-        # = np.outer(move_weight, u_ref @ R), written as its broadcast (what np.outer computes)
-        qu.reshape(self.nc, N_INPUT)[:] -= self.move_weight[:, None] * (u_ref @ self._r_mat)[None, :]
-        qu *= 2.0
-        q[self.nu] = self._slack_linear
+        ur = u_ref @ self._r_mat
+        if kernels is None or not kernels.qp_gradient(qu, self.move_weight, ur, self._slack_linear, q):
+            # = np.outer(move_weight, u_ref @ R), written as its broadcast (what np.outer computes)
+            qu.reshape(self.nc, N_INPUT)[:] -= self.move_weight[:, None] * ur[None, :]
+            qu *= 2.0
+            q[self.nu] = self._slack_linear
         x, status, iters = self._update_and_solve(q)
         if x is None:
             return QPResult(np.full(N_INPUT, np.nan), math.nan, status, False, iters, ltr_free_all.copy())

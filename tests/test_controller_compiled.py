@@ -1,8 +1,9 @@
 """The controller's compiled kernels (controller/_kernels.c) against the Python they repeat:
 `discretize` (controller/model.py); in controller/mpc.py `Prediction.build`'s running sums,
 `Prediction.output_row`, `CondensedQP.set_model`'s A values and `CondensedQP.set_cost`'s P
-values; the decision layer's indices over the horizon (`decision.assess_held`) and the
-allocation (`allocator.allocate`). The same doubles, bit for bit, on random states, the cases handed back to Python, and
+values, its bounds and vectors (`input_bounds`, `solve`, `_update`'s clipping); the decision
+layer's indices over the horizon (`decision.assess_held`) and the allocation
+(`allocator.allocate`). The same doubles, bit for bit, on random states, the cases handed back to Python, and
 whole controller runs (every output the same with YRIC_PURE_PYTHON=1). Skipped where the
 extension is not built (no C compiler at install time); `.ci/run` requires it, so CI runs these."""
 
@@ -198,6 +199,59 @@ def test_the_allocation_gives_the_python_bits():
     with pytest.raises(OverflowError):  # a load no double holds: Python's error
         allocator.allocate(*ok[:3], (4000, 4000, 2**1100, 4000), *ok[4:])
     assert KERNELS.allocate(*ok, "yaw") is None
+
+
+def twin_qps(trajectory):
+    """Two controllers' condensed QPs after the same steps, the second on the Python statements."""
+    pair = []
+    for pure in (False, True):
+        ctl = make_controller(DEFAULT, ControllerConfig(kind="yric"))
+        if pure:
+            ctl.qp._kernels = None
+        for st in trajectory[:600]:
+            ctl.step(st)
+        pair.append(ctl)
+    assert pair[0].qp._kernels is not None
+    return pair
+
+
+def qp_vector_bits(qp) -> list:
+    return [a.tobytes() for a in (qp.l, qp.u, qp.q, qp._err, qp._l_c, qp._u_c)]
+
+
+def test_the_qps_bounds_and_vectors_give_the_python_bits(trajectory):
+    """`_QPBase.input_bounds` (limits, the previous move within them, the first move's window,
+    zero limits where numpy's choice between -0.0 and 0.0 is handed back) and `CondensedQP.solve`'s
+    errors, LTR bounds, gradient and clipped bounds on random inputs: the same bits in every
+    vector the solver is given, and the same solution."""
+    fast, slow = twin_qps(trajectory)
+    assert qp_vector_bits(fast.qp) == qp_vector_bits(slow.qp)
+    rng = random.Random(7)
+    for _ in range(400):
+        limits = tuple(rng.choice([rng.uniform(100.0, 6000.0), 0.0, 2500.0]) for _ in range(4))
+        u_prev = np.array([rng.choice([rng.uniform(-7000.0, 7000.0), 2500.0, -2500.0, 0.0, np.nan])
+                           for _ in range(4)])
+        r0, du_max = rng.uniform(0.0, 900.0), rng.uniform(0.0, 2000.0)
+        a = fast.qp.input_bounds(limits, u_prev, r0, du_max)
+        b = slow.qp.input_bounds(limits, u_prev, r0, du_max)
+        assert [x.tobytes() for x in a] == [x.tobytes() for x in b], (limits, u_prev)
+        free = fast._pred.free(np.array([rng.gauss(0.0, s) for s in (0.5, 0.02, 0.1, 0.05, 0.02)]))
+        u_ref = np.array([rng.uniform(-3000.0, 3000.0) for _ in range(4)])
+        args = (fast._pred, None, free, rng.gauss(0.0, 0.3), u_ref, rng.choice([0.6, 0.8, np.inf]))
+        ra = fast.qp.solve(*args)
+        rb = slow.qp.solve(slow._pred, *args[1:])
+        assert qp_vector_bits(fast.qp) == qp_vector_bits(slow.qp)
+        assert (ra.u0.tobytes(), ra.status, ra.iterations, ra.ltr_pred.tobytes()) == (
+            rb.u0.tobytes(), rb.status, rb.iterations, rb.ltr_pred.tobytes())
+    kernels = fast.qp._kernels
+    lo0 = np.empty(4)
+    assert kernels.input_bounds((1.0, 1.0, 1.0, 1), np.zeros(4), 1.0, 1.0, 1e-3, fast.qp.l, fast.qp.u, 0, 40, 76,
+                                lo0, np.empty(4), np.empty(4)) is False  # an int limit
+    assert kernels.input_bounds((1.0,) * 4, np.zeros(4), 1.0, 1.0, 1e-3, fast.qp.l, fast.qp.u, 0, 40, 10 ** 6,
+                                lo0, np.empty(4), np.empty(4)) is False  # rows beyond the bounds
+    assert kernels.qp_errors(free, 1.0, 1.0, 0.0, np.array([10 ** 6]), 0.6, fast.qp._err, fast.qp.l, fast.qp.u,
+                             fast.qp._r_hi, fast.qp._r_hi + 1) is False  # a sample out of range
+    assert kernels.qp_gradient(fast.qp.q[:-1], fast.qp.move_weight, np.zeros(4), 0.0, fast.qp.q[:-1]) is False
 
 
 CONFIGS = {
