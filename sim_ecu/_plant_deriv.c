@@ -20,9 +20,9 @@
  * the Python `deriv` of the same constants. constants: the `_PlantConstants` values in the order
  * of `fields()`; g: the gravity of the Python module.
  *
- * rk4_step(f, n, ...) runs `VehiclePlant.step`'s n RK4 sub-steps on such an f in the usual case
- * (below); the plant's whole step is then one call, not eight of f and the loop's arithmetic in
- * Python. `tests/test_plant_compiled.py` holds it to the Python loop bit for bit too. */
+ * rk4_step(f, dt, ...) runs `VehiclePlant.step` (its sub-step count and RK4 sub-steps) on such an
+ * f in the usual case (below); the plant's whole step is then one call, not eight of f and the
+ * loop's arithmetic in Python. `tests/test_plant_compiled.py` holds it to the Python loop bit for bit too. */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -379,37 +379,84 @@ python:
 static PyMethodDef call_def = {"deriv", (PyCFunction)(void (*)(void))call_deriv, METH_FASTCALL,
                                "The plant's state derivative (compiled; see sim_ecu/vehicle.py `deriv`)."};
 
-/* rk4_step(f, n, h, h2, h6, t0, t1, t2, t3, cd, sd, fxs, fyf, fyr, ay, phi_s, vx, vy, r, q, qd,
- * w0, w1, w2, w3, psi, X, Y): the n RK4 sub-steps of `VehiclePlant.step` in its usual case (no
- * friction brakes, all four wheels on the ground, not rolled over), the same statements in the
- * same order: every stage through `deriv` above, the stages combined as x1 + 2 (x2 + x3) + x4,
- * the planar kinematics' trapezoid, and after each sub-step the lift test of `_update_lift`.
- * f: a derivative made by `derivative` (its constants). Returns (vx, vy, r, q, qd, w0, w1, w2, w3,
- * psi, X, Y, fxs, fyf, fyr, ay, and the six power sums), or None where the Python loop must run
- * the step instead (it then computes everything from the start; nothing was changed here): an f
- * not made by `derivative`, an input that is not exactly a float, a stage whose derivative is not finite, or a sub-step after
- * which both wheels of one side carry no load (the lift logic stays in Python). */
+/* `VehiclePlant._substeps` on the ground (lift side 0): the sub-step count for dt, from the
+ * eigenvalue estimates of the wheel and lateral modes at the state x (vx, vy, r, q, qd, ...)
+ * and the load-transfer means in u. 0 where Python's math.ceil would raise (not finite). */
+static long substeps(const Constants *c, const double *x, const double *u, double dt, double lam_wheel,
+                     double lam_lat, double vmin, double max_substep, double margin)
+{
+    const double *k = c->k;
+    const double vx = x[0], vy = x[1], r = x[2], cd = u[4], sd = u[5];
+    double rh = r * k[K_half];
+    double vyf = vy + r * k[K_a];
+    double vxs[4] = {fabs((vx - rh) * cd + vyf * sd), fabs((vx + rh) * cd + vyf * sd), fabs(vx - rh), fabs(vx + rh)};
+    double fz[4];
+    vertical_loads(k, x[3], x[4], u[6], u[7], u[8], u[9], 0, fz);
+    double lam = 0.0, vden_min = INFINITY;
+    for (int i = 0; i < 4; i++) {
+        double vd = vxs[i] > vmin ? vxs[i] : vmin;
+        if (vd < vden_min)
+            vden_min = vd;
+        double li = lam_wheel * fz[i] / vd;
+        if (li > lam)
+            lam = li;
+    }
+    double lat = lam_lat / vden_min; /* max(lam, lat) */
+    if (lat > lam)
+        lam = lat;
+    double a = dt / max_substep - 1e-9;
+    if (!isfinite(a))
+        return 0;
+    double n = ceil(a);
+    if (lam > 0.0) {
+        double b = dt * lam / margin - 1e-9;
+        if (!isfinite(b))
+            return 0;
+        double nb = ceil(b);
+        if (nb > n)
+            n = nb;
+    }
+    if (100000.0 < n) /* max(1, min(n, 100000)) */
+        n = 100000.0;
+    if (!(n > 1.0))
+        n = 1.0;
+    return (long)n;
+}
+
+/* rk4_step(f, dt, lam_wheel, lam_lat, v_slip_min, max_substep, stability_margin, t0, t1, t2, t3,
+ * cd, sd, fxs, fyf, fyr, ay, phi_s, vx, vy, r, q, qd, w0, w1, w2, w3, psi, X, Y): `VehiclePlant.step`
+ * in its usual case (no friction brakes, all four wheels on the ground, not rolled over), the
+ * same statements in the same order: the sub-step count (`_substeps`), then each RK4 sub-step,
+ * every stage through `deriv` above, the stages combined as x1 + 2 (x2 + x3) + x4, the planar
+ * kinematics' trapezoid, and after each sub-step the lift test of `_update_lift`. f: a
+ * derivative made by `derivative` (its constants). Returns (n, vx, vy, r, q, qd, w0, w1, w2, w3,
+ * psi, X, Y, fxs, fyf, fyr, ay, and the six power sums), or None where the Python step must run
+ * instead (it then computes everything from the start; nothing was changed here): an f not
+ * made by `derivative`, an input that is not exactly a float, a sub-step count Python could not
+ * take, a stage whose derivative is not finite, or a sub-step after which both wheels of one
+ * side carry no load (the lift logic stays in Python). */
 static PyObject *rk4_step(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
 {
-    enum { NARG = 28 };
-    if (nargs != NARG || !PyLong_CheckExact(args[1])) {
-        PyErr_SetString(PyExc_TypeError, "rk4_step(f, n, h, h2, h6, ...): n an int, then 26 floats");
+    enum { NARG = 30 };
+    if (nargs != NARG) {
+        PyErr_SetString(PyExc_TypeError, "rk4_step(f, dt, ...): f, then 29 floats");
         return NULL;
     }
     if (!PyCFunction_Check(args[0]) || PyCFunction_GET_FUNCTION(args[0]) != call_def.ml_meth)
         Py_RETURN_NONE; /* not a derivative of `derivative` (the loop calls whatever f is) */
     const Constants *c = (const Constants *)PyCFunction_GET_SELF(args[0]);
-    long n = PyLong_AsLong(args[1]);
-    if (n == -1 && PyErr_Occurred())
-        return NULL;
-    double v[NARG - 2];
-    for (int i = 0; i < NARG - 2; i++)
-        if (!exact_float(args[i + 2], &v[i]))
+    double v[NARG - 1];
+    for (int i = 0; i < NARG - 1; i++)
+        if (!exact_float(args[i + 1], &v[i]))
             Py_RETURN_NONE;
-    const double h = v[0], h2 = v[1], h6 = v[2];
-    double u[11] = {v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13]};
-    double x[9] = {v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22]};
-    double psi = v[23], X = v[24], Y = v[25];
+    const double dt = v[0];
+    double u[11] = {v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16]};
+    double x[9] = {v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25]};
+    double psi = v[26], X = v[27], Y = v[28];
+    long n = substeps(c, x, u, dt, v[1], v[2], v[3], v[4], v[5]);
+    if (n < 1)
+        Py_RETURN_NONE;
+    const double h = dt / (double)n, h2 = 0.5 * h, h6 = h / 6.0;
     double sums[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     double k1[19], k2[19], k3[19], k4[19], xs[9], fz[4];
     double c0 = cos(psi), s0 = sin(psi);
@@ -457,7 +504,11 @@ static PyObject *rk4_step(PyObject *module, PyObject *const *args, Py_ssize_t na
     }
     double out[22] = {x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], psi, X, Y,
                       u[6], u[7], u[8], u[9], sums[0], sums[1], sums[2], sums[3], sums[4], sums[5]};
-    return float_tuple(out, 22);
+    PyObject *values = float_tuple(out, 22), *count = PyLong_FromLong(n);
+    PyObject *res = (values != NULL && count != NULL) ? PyTuple_Pack(2, count, values) : NULL;
+    Py_XDECREF(values);
+    Py_XDECREF(count);
+    return res;
 }
 
 static PyObject *derivative(PyObject *module, PyObject *const *args, Py_ssize_t nargs)

@@ -184,6 +184,7 @@ class InverterModel:
         self.config = config if config is not None else InverterConfig()
         self.config.validate()
         self._coef: dict[float, tuple[float, ...]] = {}
+        self._coef_last: tuple = (None, None)
         self.state = InverterState.OFF
         self.faults = InverterFault.NONE
         self._torque = 0.0  # actual torque state (before the output clamp)
@@ -284,6 +285,9 @@ class InverterModel:
 
     # ------------------------------------------------------------------ time
     def _coefficients(self, dt: float) -> tuple[float, ...]:
+        last = self._coef_last  # (dt, its coefficients): the step before's, in the usual fixed step
+        if last[0] == dt:
+            return last[1]
         key = round(dt, 12)
         c = self._coef.get(key)
         if c is None:
@@ -291,6 +295,7 @@ class InverterModel:
                 self._coef.clear()
             c = motor_response_coefficients(self.motor.xi, key)
             self._coef[key] = c
+        self._coef_last = (dt, c)
         return c
 
     def step(self, dt: float, now: float, wheel_speed: float) -> float:

@@ -741,23 +741,27 @@ class VehiclePlant:
             self._locked[:] = [False] * 4
         df = self.delta_sw / self.params.vehicle.steering_ratio
         cd, sd = math.cos(df), math.sin(df)
+        f = self._deriv
+        if brk is None and self.lift_side == 0 and not self.rolled_over and self._rk4 is not None:
+            # the usual case compiled (sim_ecu/_plant_deriv.c `rk4_step`: `_substeps` and this
+            # loop's statements, the same doubles); None where the lines below must run
+            cfg = self.config
+            res = self._rk4(f, dt, self._lam_wheel, self._lam_lat, cfg.v_slip_min, cfg.max_substep,
+                            cfg.stability_margin, t0, t1, t2, t3, cd, sd, self._fxs, self._fyf, self._fyr, self._ay,
+                            self.phi_s, self.vx, self.vy, self.r, self.q, self.qd, *self.w, self.psi, self.X, self.Y)
+            if res is not None:
+                n, v = res
+                self.substeps_last = n
+                (self.vx, self.vy, self.r, self.q, self.qd, w0, w1, w2, w3, self.psi, self.X, self.Y,
+                 self._fxs, self._fyf, self._fyr, self._ay) = v[:16]
+                self.w = [w0, w1, w2, w3]
+                self._finish_step(dt, dt / n / 6.0, v[16:])
+                return
         n = self._substeps(dt, cd, sd)
         self.substeps_last = n
         h = dt / n
         h2 = 0.5 * h
         h6 = h / 6.0
-        f = self._deriv
-        if brk is None and self.lift_side == 0 and not self.rolled_over and self._rk4 is not None:
-            # the usual case compiled (sim_ecu/_plant_deriv.c `rk4_step`: this loop's statements,
-            # the same doubles); None where the loop below must run (a wheel pair unloaded, ...)
-            res = self._rk4(f, n, h, h2, h6, t0, t1, t2, t3, cd, sd, self._fxs, self._fyf, self._fyr, self._ay,
-                            self.phi_s, self.vx, self.vy, self.r, self.q, self.qd, *self.w, self.psi, self.X, self.Y)
-            if res is not None:
-                (self.vx, self.vy, self.r, self.q, self.qd, w0, w1, w2, w3, self.psi, self.X, self.Y,
-                 self._fxs, self._fyf, self._fyr, self._ay) = res[:16]
-                self.w = [w0, w1, w2, w3]
-                self._finish_step(dt, h6, res[16:])
-                return
         sums = [0.0] * 6  # energy ledger increments
         vx, vy, r, q, qd = self.vx, self.vy, self.r, self.q, self.qd
         w0, w1, w2, w3 = self.w

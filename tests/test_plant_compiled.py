@@ -234,8 +234,9 @@ def test_the_compiled_sub_steps_give_the_python_loops_bits():
 
 def test_what_the_compiled_sub_steps_leave_to_the_python_loop():
     """Friction brakes, a lifted side and a rolled-over vehicle never reach `rk4_step`; an input
-    that is not exactly a float, or a derivative not made by `derivative`, comes back as None
-    (the Python loop runs); a call of the wrong shape is a TypeError."""
+    that is not exactly a float, a derivative not made by `derivative` or a step whose sub-step
+    count Python could not take comes back as None (the Python step runs); a call of the wrong
+    shape is a TypeError."""
     plant = VehiclePlant(DEFAULT, 1.0, 25.0)
     counting = plant._rk4 = _CountingStep(plant._rk4)
     plant.step(0.002, (100.0,) * 4, 0.1, brake_torque=(50.0, 0.0, 0.0, 0.0))
@@ -261,9 +262,10 @@ def test_what_the_compiled_sub_steps_leave_to_the_python_loop():
     plant.w = [float(w) for w in plant.w]
     plant.step(0.002, (100.0,) * 4, 0.1)
     assert counting.calls == 2 and counting.handed_back == 1
-    args = [0.0] * 26
-    assert vm._plant_deriv.rk4_step(len, 1, *args) is None  # not a compiled derivative: the loop's
+    args = [0.002, 0.0, 0.0, 1.0, 0.001, 2.0] + [0.0] * 23
+    assert vm._plant_deriv.rk4_step(len, *args) is None  # not a compiled derivative: the loop's
+    assert vm._plant_deriv.rk4_step(plant._deriv, *args[:3], 1, *args[4:]) is None  # an int: the loop's
+    for bad in (float("nan"), float("inf")):  # a sub-step count math.ceil refuses: Python's error
+        assert vm._plant_deriv.rk4_step(plant._deriv, bad, *args[1:]) is None
     with pytest.raises(TypeError):
-        vm._plant_deriv.rk4_step(plant._deriv, 1.0, *args)
-    with pytest.raises(TypeError):
-        vm._plant_deriv.rk4_step(plant._deriv, 1, *args[:-1])
+        vm._plant_deriv.rk4_step(plant._deriv, *args[:-1])
