@@ -5,8 +5,11 @@
  *     (numpy.cumsum's in both), the rows of Theta a condensed QP takes (`Prediction.output_row`),
  *     the LTR rows' place in the constraint matrix (`CondensedQP.set_model`) and the Hessian's
  *     values from its Gram matrices (`CondensedQP.set_cost`), all in controller/mpc.py;
- *   - the decision layer's YI and RI over the predicted horizon (controller/decision.py
- *     `assess_held`) and the lower-level allocation (controller/allocator.py `allocate`).
+ *   - the QP's input bounds, errors, gradient and clipped bounds (`_QPBase.input_bounds`,
+ *     `CondensedQP.solve`, `_QPBase._update`), the measured state derivative
+ *     (controller/model.py `with_measured_offset`), the decision layer's YI and RI over the
+ *     predicted horizon (controller/decision.py `assess_held`) and the lower-level allocation and
+ *     its force limits (controller/allocator.py `allocate`, `wheel_force_limits`).
  *
  * The Python functions are the reference and their docstrings the documentation (eqs. 13, 15,
  * 17, 19, 20, Appendix A; Sections 3.4-3.6). This file repeats their arithmetic only;
@@ -89,6 +92,11 @@ static int get_number(PyObject *o, double *out)
         return 0;
     }
     return 1;
+}
+
+static PyObject *float_tuple4(const double *v)
+{
+    return Py_BuildValue("(dddd)", v[0], v[1], v[2], v[3]);
 }
 
 static int all_finite(const double *v, Py_ssize_t n)
@@ -839,6 +847,96 @@ static PyObject *horizon_indices(PyObject *module, PyObject *const *args, Py_ssi
 static double py_max2(double a, double b) { return b > a ? b : a; } /* Python's max(a, b) */
 static double py_min2(double a, double b) { return b < a ? b : a; } /* Python's min(a, b) */
 
+/* wheel_force_limits(fz, mu, wheel_speed, available, peak_speed, peak_torque, peak_power, rw) ->
+ * the four limits or None: `allocator.wheel_force_limits` (Section 3.6) with
+ * `MotorParams.torque_limit`; fz and wheel_speed tuples of four numbers, available None or a
+ * tuple of four bools. */
+static PyObject *wheel_force_limits(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError,
+                        "wheel_force_limits(fz, mu, wheel_speed, available, peak_speed, peak_torque, peak_power, rw)");
+        return NULL;
+    }
+    double fz[4], ws[4], mu, peak_speed, peak_torque, peak_power, rw;
+    int avail[4] = {1, 1, 1, 1};
+    if (!get_float(args[1], &mu) || !get_float(args[4], &peak_speed) || !get_float(args[5], &peak_torque)
+        || !get_float(args[6], &peak_power) || !get_float(args[7], &rw) || rw == 0.0)
+        Py_RETURN_NONE;
+    PyObject *quads[2] = {args[0], args[2]};
+    double *dst[2] = {fz, ws};
+    for (int q = 0; q < 2; q++) {
+        if (!PyTuple_CheckExact(quads[q]) || PyTuple_GET_SIZE(quads[q]) != 4)
+            Py_RETURN_NONE;
+        for (int i = 0; i < 4; i++)
+            if (!get_number(PyTuple_GET_ITEM(quads[q], i), &dst[q][i]))
+                Py_RETURN_NONE;
+    }
+    if (args[3] != Py_None) {
+        if (!PyTuple_CheckExact(args[3]) || PyTuple_GET_SIZE(args[3]) != 4)
+            Py_RETURN_NONE;
+        for (int i = 0; i < 4; i++) {
+            PyObject *a = PyTuple_GET_ITEM(args[3], i);
+            if (!PyBool_Check(a))
+                Py_RETURN_NONE;
+            avail[i] = a == Py_True;
+        }
+    }
+    double out[4];
+    for (int i = 0; i < 4; i++) {
+        double friction = mu * fz[i];
+        if (!avail[i] || !(friction > 0.0)) {
+            out[i] = 0.0;
+            continue;
+        }
+        double w = fabs(ws[i]), t; /* MotorParams.torque_limit */
+        if (w >= peak_speed)
+            t = 0.0;
+        else if (w <= 1e-9)
+            t = peak_torque;
+        else
+            t = py_min2(peak_torque, peak_power / w);
+        out[i] = py_min2(friction, t / rw);
+    }
+    return float_tuple4(out);
+}
+
+/* measured_derivative(x, f_model, ay, ax, ms_hs, ix, out) -> bool: out = f_model +
+ * `model.measured_offset(x, f_model, ay, ax, vehicle)` (ms_hs = vehicle.ms * vehicle.hs, ix =
+ * vehicle.ix), x and f_model of five. */
+static PyObject *measured_derivative(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "measured_derivative(x, f_model, ay, ax, ms_hs, ix, out)");
+        return NULL;
+    }
+    double ay, ax, ms_hs, ix;
+    if (!get_float(args[2], &ay) || !get_float(args[3], &ax) || !get_float(args[4], &ms_hs)
+        || !get_float(args[5], &ix))
+        Py_RETURN_FALSE;
+    Py_buffer v[3];
+    const PyObject *objs[3] = {args[0], args[1], args[6]};
+    int held = 0;
+    for (; held < 3; held++)
+        if (!get_view((PyObject *)objs[held], &v[held], 5, "d", held == 2)) {
+            release(v, held);
+            Py_RETURN_FALSE;
+        }
+    const double *x = v[0].buf, *f = v[1].buf;
+    double *out = v[2].buf;
+    double vx = x[0], r = x[2];
+    int ok = vx != 0.0 && ix != 0.0; /* Python divides by them */
+    if (ok) {
+        double ay_model = vx * (f[1] + r);
+        double e = ay - ay_model;
+        double d[5] = {ax - f[0], e / vx, 0.0, ms_hs * e / ix, 0.0};
+        for (int i = 0; i < 5; i++)
+            out[i] = f[i] + d[i];
+    }
+    release(v, 3);
+    return PyBool_FromLong(ok);
+}
+
 /* allocator `_clip` */
 static double clip(double x, double lo, double hi) { return x < lo ? lo : x > hi ? hi : x; }
 
@@ -957,6 +1055,11 @@ static PyMethodDef methods[] = {
     {"horizon_indices", (PyCFunction)(void (*)(void))horizon_indices, METH_FASTCALL,
      "horizon_indices(held, dt_inv, beta_dot0, k1, phi_den, phi_dot_den, yi, ri) -> (yi_max, ri_max) or None "
      "(decision.assess_held)."},
+    {"wheel_force_limits", (PyCFunction)(void (*)(void))wheel_force_limits, METH_FASTCALL,
+     "wheel_force_limits(fz, mu, wheel_speed, available, peak_speed, peak_torque, peak_power, rw) -> the limits "
+     "or None (allocator.wheel_force_limits)."},
+    {"measured_derivative", (PyCFunction)(void (*)(void))measured_derivative, METH_FASTCALL,
+     "measured_derivative(x, f_model, ay, ax, ms_hs, ix, out) -> bool (f_model + model.measured_offset)."},
     {"allocate", (PyCFunction)(void (*)(void))allocate, METH_FASTCALL,
      "allocate(fd, dm, delta_f, fz, mu, limits, bs, force_first) -> the allocation's values or None "
      "(allocator.allocate)."},

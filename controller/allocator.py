@@ -46,10 +46,19 @@ class Allocation:
     limited: bool  # True when the demand had to be clipped (infeasible)
 
 
-def wheel_force_limits(fz, mu: float, wheel_speed, motor: MotorParams, rw: float, available=None) -> Quad:
+def wheel_force_limits(fz, mu: float, wheel_speed, motor: MotorParams, rw: float, available=None, *,
+                       kernels=LOOK_UP) -> Quad:
     """|Fx_ij| <= min(mu Fz_ij, T_max(omega_ij)/rw) (Section 3.6; T_max from Table 2's peak torque
     and peak power at the wheel speed, `MotorParams.torque_limit`). Zero for an unavailable wheel
-    or a wheel without load."""
+    or a wheel without load. Compiled where controller/_kernels.c is built (the same doubles;
+    `kernels` as in `controller.model.discretize`)."""
+    if kernels is LOOK_UP:
+        kernels = controller_kernels()
+    if kernels is not None:
+        r = kernels.wheel_force_limits(fz, mu, wheel_speed, available, float(motor.peak_speed),
+                                       float(motor.peak_torque), float(motor.peak_power), rw)
+        if r is not None:
+            return r
     out = []
     for i in range(4):
         if available is not None and not available[i]:

@@ -57,7 +57,7 @@ from controller.compiled import controller_kernels
 from controller.decision import LTR_WEIGHT_FORMULAS, assess_held, mode_weights
 from controller.delay import DelayCompensator
 from controller.decision import select_mode as _select_mode
-from controller.model import LTR_OUTPUTS, discretize, ltr_from_load_transfer, ltr_output_row, measured_offset
+from controller.model import LTR_OUTPUTS, discretize, ltr_from_load_transfer, ltr_output_row, with_measured_offset
 from controller.mpc import Blocking, CondensedQP, Prediction, QPSettings, SparseQP
 from controller.params import Params
 from controller.reference import yaw_rate_reference
@@ -453,7 +453,8 @@ class Controller:
             return self._fallback(state, "invalid_input", SolverStatus.NAN_INPUT, t0)
         cfg, p = self.config, self.params
         v = p.vehicle
-        limits = wheel_force_limits(state.fz, state.mu, state.wheel_speed, p.motor, v.rw, state.wheel_available)
+        limits = wheel_force_limits(state.fz, state.mu, state.wheel_speed, p.motor, v.rw, state.wheel_available,
+                                    kernels=self._kernels)
         if cfg.kind == "off":
             return self._no_control_output(state, limits, t0)
 
@@ -475,7 +476,7 @@ class Controller:
         if not self._model_valid or self._since_refresh >= cfg.refresh_every:
             ad, bd, f0 = discretize(x, self._u_applied, state.delta_f, v, cfg.mpc_dt, kernels=self._kernels)
             if cfg.prediction_correction == "measured":
-                f0 = f0 + measured_offset(x, f0, state.ay, state.ax, v)
+                f0 = with_measured_offset(x, f0, state.ay, state.ax, v, kernels=self._kernels)
             self._pred.build(ad, bd, f0, x, self._u_applied)
             self._model_valid, self._since_refresh, self._qp_model_stale = True, 0, True
             self._cost_key = None
@@ -571,10 +572,10 @@ class Controller:
         yaw acceleration from the last two yaw rates (a backward difference over one period);
         phi' = phi_dot exactly."""
         prev, self._r_prev = self._r_prev, (state.t, state.yaw_rate)
-        v = self.params.vehicle
+        v, kernels = self.params.vehicle, self._kernels
 
         def measured(f_model):
-            f = f_model + measured_offset(x, f_model, state.ay, state.ax, v)
+            f = with_measured_offset(x, f_model, state.ay, state.ax, v, kernels=kernels)
             if prev is not None and 0.0 < state.t - prev[0] <= 2.5 * self.config.period:
                 f[2] = (state.yaw_rate - prev[1]) / (state.t - prev[0])
             return f

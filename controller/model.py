@@ -241,6 +241,19 @@ def discretize(x, u, delta_f: float, vehicle: VehicleParams, dt: float, *, kerne
     return ad, bd, f0
 
 
+def with_measured_offset(x, f0: np.ndarray, ay: float, ax: float, vehicle: VehicleParams, *,
+                         kernels=LOOK_UP) -> np.ndarray:
+    """f0 + `measured_offset(x, f0, ay, ax, vehicle)`: the measured state derivative. Compiled where
+    controller/_kernels.c is built (the same doubles; `kernels` as in `discretize`)."""
+    if kernels is LOOK_UP:
+        kernels = controller_kernels()
+    if kernels is not None:
+        out = np.empty(N_STATE)
+        if kernels.measured_derivative(x, f0, ay, ax, vehicle.ms * vehicle.hs, vehicle.ix, out):
+            return out
+    return f0 + measured_offset(x, f0, ay, ax, vehicle)
+
+
 def measured_offset(x, f0: np.ndarray, ay: float, ax: float, vehicle: VehicleParams) -> np.ndarray:
     """Offset d = (measured - model) state derivative at the linearisation point, for the optional
     offset-corrected prediction (`ControllerConfig.prediction_correction = "measured"`; not in the

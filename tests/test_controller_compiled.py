@@ -2,8 +2,9 @@
 `discretize` (controller/model.py); in controller/mpc.py `Prediction.build`'s running sums,
 `Prediction.output_row`, `CondensedQP.set_model`'s A values and `CondensedQP.set_cost`'s P
 values, its bounds and vectors (`input_bounds`, `solve`, `_update`'s clipping); the decision
-layer's indices over the horizon (`decision.assess_held`) and the allocation
-(`allocator.allocate`). The same doubles, bit for bit, on random states, the cases handed back to Python, and
+layer's indices over the horizon (`decision.assess_held`), the allocation and its force limits
+(`allocator.allocate`, `wheel_force_limits`) and the measured derivative
+(`model.with_measured_offset`). The same doubles, bit for bit, on random states, the cases handed back to Python, and
 whole controller runs (every output the same with YRIC_PURE_PYTHON=1). Skipped where the
 extension is not built (no C compiler at install time); `.ci/run` requires it, so CI runs these."""
 
@@ -199,6 +200,38 @@ def test_the_allocation_gives_the_python_bits():
     with pytest.raises(OverflowError):  # a load no double holds: Python's error
         allocator.allocate(*ok[:3], (4000, 4000, 2**1100, 4000), *ok[4:])
     assert KERNELS.allocate(*ok, "yaw") is None
+
+
+def test_the_force_limits_and_the_measured_derivative_give_the_python_bits():
+    """`allocator.wheel_force_limits` (loads as decoded, ints, or floats; wheels unavailable,
+    unloaded, past the peak speed, at standstill) and `model.with_measured_offset` on random
+    inputs: the same bits; what they leave to Python."""
+    from controller import allocator
+
+    motor, rw, v = DEFAULT.motor, DEFAULT.vehicle.rw, DEFAULT.vehicle
+    rng = random.Random(8)
+    for _ in range(20000):
+        fz = tuple(rng.choice([rng.uniform(-100.0, 9000.0), rng.randrange(0, 9000), 0.0]) for _ in range(4))
+        ws = tuple(rng.choice([rng.uniform(-150.0, 150.0), 0.0, 1e-10, motor.peak_speed]) for _ in range(4))
+        available = rng.choice([None, tuple(rng.random() < 0.8 for _ in range(4))])
+        args = (fz, rng.uniform(0.1, 1.2), ws, motor, rw, available)
+        fast = allocator.wheel_force_limits(*args)
+        assert np.array(fast).tobytes() == np.array(
+            python_path(allocator, allocator.wheel_force_limits, *args)).tobytes(), args
+        x = np.array([rng.choice([rng.uniform(0.5, 40.0), -3.0]), *(rng.gauss(0.0, 0.2) for _ in range(4))])
+        f = np.array([rng.gauss(0.0, 3.0) for _ in range(5)])
+        ay, ax = rng.gauss(0.0, 5.0), rng.gauss(0.0, 2.0)
+        assert cm.with_measured_offset(x, f, ay, ax, v).tobytes() == python_path(
+            cm, cm.with_measured_offset, x, f, ay, ax, v).tobytes()
+    for args in (([4000.0] * 4, 0.8, (50.0,) * 4, motor, rw, None), ((4000.0,) * 4, 1, (50.0,) * 4, motor, rw, None),
+                 ((4000.0,) * 4, 0.8, (50.0,) * 4, motor, rw, (1, 1, 1, 1))):
+        assert np.array(allocator.wheel_force_limits(*args)).tobytes() == np.array(
+            python_path(allocator, allocator.wheel_force_limits, *args)).tobytes()
+    with pytest.raises(ZeroDivisionError):  # a zero speed: Python's error
+        cm.with_measured_offset(np.zeros(5), np.zeros(5), 1.0, 0.0, v)
+    x = np.array([20.0, 0.0, 0.1, 0.0, 0.0])
+    assert cm.with_measured_offset(x, np.zeros(5), 1, 0.0, v).tobytes() == python_path(
+        cm, cm.with_measured_offset, x, np.zeros(5), 1, 0.0, v).tobytes()  # an int: the Python statements
 
 
 def twin_qps(trajectory):
