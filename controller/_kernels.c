@@ -67,6 +67,32 @@ static void release(Py_buffer *views, int count)
         PyBuffer_Release(&views[i]);
 }
 
+/* The length in 8-byte items of a C-contiguous buffer whose size the caller works out from it
+ * (the views taken after check it exactly); -1 (no error set) for anything else. */
+static Py_ssize_t items_of(PyObject *o)
+{
+    Py_buffer probe;
+    if (PyObject_GetBuffer(o, &probe, PyBUF_C_CONTIGUOUS) < 0) {
+        PyErr_Clear();
+        return -1;
+    }
+    Py_ssize_t n = probe.len / 8;
+    PyBuffer_Release(&probe);
+    return n;
+}
+
+static int get_index(PyObject *o, Py_ssize_t *out)
+{
+    if (!PyLong_CheckExact(o))
+        return 0;
+    *out = PyLong_AsSsize_t(o);
+    if (*out == -1 && PyErr_Occurred()) {
+        PyErr_Clear();
+        return 0;
+    }
+    return 1;
+}
+
 /* A Python float (numpy's float64 is one) as a double; 0 for anything else. */
 static int get_float(PyObject *o, double *out)
 {
@@ -260,14 +286,9 @@ static PyObject *prefix_sums(PyObject *module, PyObject *const *args, Py_ssize_t
         PyErr_SetString(PyExc_TypeError, "prefix_sums(pw, m2, cs, gw, free_z)");
         return NULL;
     }
-    Py_buffer probe;
-    if (PyObject_GetBuffer(args[0], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
-        Py_RETURN_FALSE;
-    }
-    Py_ssize_t np_ = probe.len / (8 * 25) - 1;
-    PyBuffer_Release(&probe);
-    if (np_ < 1)
+    Py_ssize_t pw_items = items_of(args[0]);
+    Py_ssize_t np_ = pw_items / 25 - 1;
+    if (pw_items < 0 || np_ < 1)
         Py_RETURN_FALSE;
     Py_buffer v[5];
     const Py_ssize_t sizes[5] = {(np_ + 1) * 25, np_ * 20, (np_ + 1) * 16, (np_ + 1) * 20, (np_ + 1) * 20};
@@ -303,19 +324,10 @@ static PyObject *pair_differences(PyObject *module, PyObject *const *args, Py_ss
         PyErr_SetString(PyExc_TypeError, "pair_differences(cs, pair_hi, pair_lo, out)");
         return NULL;
     }
-    Py_buffer probe;
-    if (PyObject_GetBuffer(args[1], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
+    Py_ssize_t pairs = items_of(args[1]), cs_items = items_of(args[0]);
+    if (pairs < 0 || cs_items < 0)
         Py_RETURN_FALSE;
-    }
-    Py_ssize_t pairs = probe.len / 8;
-    PyBuffer_Release(&probe);
-    if (PyObject_GetBuffer(args[0], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
-        Py_RETURN_FALSE;
-    }
-    Py_ssize_t samples = probe.len / (8 * 16);
-    PyBuffer_Release(&probe);
+    Py_ssize_t samples = cs_items / 16;
     Py_buffer v[4];
     if (!get_view(args[0], &v[0], samples * 16, "d", 0))
         Py_RETURN_FALSE;
@@ -362,19 +374,10 @@ static PyObject *output_row(PyObject *module, PyObject *const *args, Py_ssize_t 
         PyErr_Clear();
         Py_RETURN_FALSE;
     }
-    Py_buffer probe;
-    if (PyObject_GetBuffer(args[5], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
+    Py_ssize_t src_items = items_of(args[5]), n_out = items_of(args[4]);
+    if (src_items < 0 || n_out < 0)
         Py_RETURN_FALSE;
-    }
-    Py_ssize_t pairs = probe.len / (8 * 4);
-    PyBuffer_Release(&probe);
-    if (PyObject_GetBuffer(args[4], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
-        Py_RETURN_FALSE;
-    }
-    Py_ssize_t n_out = probe.len / 8;
-    PyBuffer_Release(&probe);
+    Py_ssize_t pairs = src_items / 4;
     Py_buffer v[4];
     if (!get_view(args[0], &v[0], pairs * 16, "d", 0))
         Py_RETURN_FALSE;
@@ -420,15 +423,9 @@ static PyObject *place_scaled(PyObject *module, PyObject *const *args, Py_ssize_
         Py_RETURN_FALSE;
     Py_ssize_t len[4];
     const int which[4] = {0, 3, 4, 5};
-    for (int i = 0; i < 4; i++) {
-        Py_buffer probe;
-        if (PyObject_GetBuffer(args[which[i]], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-            PyErr_Clear();
+    for (int i = 0; i < 4; i++)
+        if ((len[i] = items_of(args[which[i]])) < 0)
             Py_RETURN_FALSE;
-        }
-        len[i] = probe.len / 8;
-        PyBuffer_Release(&probe);
-    }
     Py_ssize_t n = len[0], n_gather = len[1], n_ax = len[3];
     if (len[2] != n_gather)
         Py_RETURN_FALSE;
@@ -482,19 +479,9 @@ static PyObject *hessian_values(PyObject *module, PyObject *const *args, Py_ssiz
             Py_RETURN_FALSE;
         gram_objs[t] = PyTuple_GET_ITEM(term, 0);
     }
-    Py_buffer probe;
-    if (PyObject_GetBuffer(args[2], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
+    Py_ssize_t nu = items_of(args[2]), n_p = items_of(args[6]);
+    if (nu < 0 || n_p < 0)
         Py_RETURN_FALSE;
-    }
-    Py_ssize_t nu = probe.len / 8;
-    PyBuffer_Release(&probe);
-    if (PyObject_GetBuffer(args[6], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
-        Py_RETURN_FALSE;
-    }
-    Py_ssize_t n_p = probe.len / 8;
-    PyBuffer_Release(&probe);
     Py_buffer v[8];
     const PyObject *objs[5] = {args[0], args[2], args[4], args[6], args[8]};
     const Py_ssize_t sizes[5] = {nu * nu, nu, nu * nu, n_p, n_p};
@@ -565,31 +552,6 @@ static double np_minimum(double a, double b, int *tie)
     if (a == b && signbit(a) != signbit(b))
         *tie = 1;
     return a <= b ? a : b;
-}
-
-/* A view of a buffer whose size the caller does not know in advance: its length in items. */
-static Py_ssize_t items_of(PyObject *o)
-{
-    Py_buffer probe;
-    if (PyObject_GetBuffer(o, &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
-        return -1;
-    }
-    Py_ssize_t n = probe.len / 8;
-    PyBuffer_Release(&probe);
-    return n;
-}
-
-static int get_index(PyObject *o, Py_ssize_t *out)
-{
-    if (!PyLong_CheckExact(o))
-        return 0;
-    *out = PyLong_AsSsize_t(o);
-    if (*out == -1 && PyErr_Occurred()) {
-        PyErr_Clear();
-        return 0;
-    }
-    return 1;
 }
 
 /* input_bounds(limits, u_prev, r0, du_max, scale, l, u, rb, nu, r_rate_end, lo0, hi0, prev) -> bool:
@@ -810,13 +772,7 @@ static PyObject *horizon_indices(PyObject *module, PyObject *const *args, Py_ssi
     if (!get_float(args[1], &dt_inv) || !get_float(args[2], &beta_dot0) || !get_float(args[3], &k1)
         || !get_float(args[4], &phi_den) || !get_float(args[5], &phi_dot_den))
         Py_RETURN_NONE;
-    Py_buffer probe;
-    if (PyObject_GetBuffer(args[7], &probe, PyBUF_C_CONTIGUOUS) < 0) {
-        PyErr_Clear();
-        Py_RETURN_NONE;
-    }
-    Py_ssize_t samples = probe.len / 8; /* Np + 1 */
-    PyBuffer_Release(&probe);
+    Py_ssize_t samples = items_of(args[7]); /* Np + 1 */
     if (samples < 2)
         Py_RETURN_NONE;
     Py_buffer v[3];

@@ -24,14 +24,19 @@ KERNELS = compiled.controller_kernels()
 pytestmark = pytest.mark.skipif(KERNELS is None, reason="controller._kernels not built (no C compiler)")
 
 
+def python_path(module, fn, *args, **kw):
+    """`fn` of `module` with the compiled kernels off (its Python statements)."""
+    saved = module.controller_kernels
+    module.controller_kernels = lambda: None
+    try:
+        return fn(*args, **kw)
+    finally:
+        module.controller_kernels = saved
+
+
 def python_discretize(*args):
     """`discretize` with the compiled path off (its Python statements)."""
-    saved = cm.controller_kernels
-    cm.controller_kernels = lambda: None
-    try:
-        return cm.discretize(*args)
-    finally:
-        cm.controller_kernels = saved
+    return python_path(cm, cm.discretize, *args)
 
 
 def same_bits(a, b) -> bool:
@@ -119,16 +124,6 @@ def test_the_qp_helpers_refuse_what_does_not_fit():
     assert list(px) == list(want.reshape(-1)[[0, 1, 3]] * 2.0)
     with pytest.raises(TypeError):
         relin.hessian_values(h, [(g, 2.0)], np.ones(2), 0.5, np.ones((2, 2)), 0.0, np.array([0]), 2.0, px)
-
-
-def python_path(module, fn, *args, **kw):
-    """`fn` of `module` with the compiled kernels off (its Python statements)."""
-    saved = module.controller_kernels
-    module.controller_kernels = lambda: None
-    try:
-        return fn(*args, **kw)
-    finally:
-        module.controller_kernels = saved
 
 
 def assessment_bits(a) -> list:
