@@ -45,9 +45,10 @@ LOOK_UP = object()
 
 def controller_kernels() -> ModuleType | None:
     """The controller's compiled kernels (controller/_kernels.c: the relinearisation's scalar and
-    element-wise parts, the decision layer's indices over the horizon, the allocation), or None:
-    not built, built from another source (said once), or `YRIC_PURE_PYTHON=1`. Loaded on first
-    use."""
+    element-wise parts, the QP's bounds and vectors, the measured state derivative, the decision
+    layer's indices over the horizon, the allocation and its force limits; the file's header
+    lists them), or None: not built, built from another source (said once), or
+    `YRIC_PURE_PYTHON=1`. Loaded on first use."""
     global _kernels, _kernels_loaded
     if pure_python():
         return None
