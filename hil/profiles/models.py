@@ -64,7 +64,7 @@ def F(doc: str, default: Any = ..., kind: str | None = None, bad: str | None = N
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, defer_build=True)
 
 
 _SIG = "DBC signal name; may contain placeholders"

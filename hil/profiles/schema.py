@@ -39,6 +39,7 @@ import fnmatch
 import os
 import re
 import tomllib
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -472,19 +473,38 @@ def _layout(db) -> frozenset:
         for m in db.messages)
 
 
-_OURS: dict = {}
+_OURS: dict = {}  # shipped DBC name -> its layout, each loaded only when a comparison needs it
+_LAYOUTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # database -> its layout
+
+
+def _layout_of(db) -> frozenset:
+    """`_layout(db)`, made once per database object (`load_dbc` gives the same object for the
+    same file, and callers treat it as read-only)."""
+    try:
+        lay = _LAYOUTS.get(db)
+    except TypeError:  # not weakly referable: not cached
+        return _layout(db)
+    if lay is None:
+        lay = _LAYOUTS[db] = _layout(db)
+    return lay
 
 
 def native_dbc(db) -> str | None:
     """The name of the shipped protocol DBC (`yric_hil.dbc`, `yric_hil_fd.dbc`) a loaded DBC is
-    the same as, by content, or None: a copy or a checkout's file is ours wherever it lies."""
+    the same as, by content, or None: a copy or a checkout's file is ours wherever it lies. The
+    shipped files are loaded in that order and only as far as needed (a run on the classic
+    protocol does not parse the FD one)."""
     import dbc as dbc_pkg
     from hil.protocol.codec import load_dbc
 
-    if not _OURS:
-        for n in (dbc_pkg.DEFAULT_DBC, dbc_pkg.FD_DBC):
-            _OURS[_layout(load_dbc(dbc_pkg.dbc_path(n)))] = n
-    return _OURS.get(_layout(db))
+    lay = _layout_of(db)
+    for n in (dbc_pkg.DEFAULT_DBC, dbc_pkg.FD_DBC):
+        ours = _OURS.get(n)
+        if ours is None:
+            ours = _OURS[n] = _layout_of(load_dbc(dbc_pkg.dbc_path(n)))
+        if ours == lay:
+            return n
+    return None
 
 
 def shipped_profiles_dir() -> Path:
