@@ -65,6 +65,7 @@ from controller.stability import ltr_estimate, roll_index, sideslip_rate, yaw_in
 from controller.types import ControlOutput, Mode, SolverStatus, VehicleState
 
 KINDS = ("yric", "dyc", "off")
+_max = np.maximum.reduce  # = ndarray.max() of a 1-D array (what it calls), without its Python layer
 _STATUS = {"solved": SolverStatus.OK, "inaccurate": SolverStatus.INACCURATE, "max_iter": SolverStatus.MAX_ITER}
 
 
@@ -519,7 +520,7 @@ class Controller:
             self._dm_last = 0.0
             ltr_h = held[:, 2] * self.qp.c_ltr[0] + held[:, 3] * self.qp.c_ltr[1]
             return self._finish(state, ref, mode, SolverStatus.NOT_RUN, 0.0, limits, t0, yi=yi_now, ri=ri_now,
-                                ltr_pred=float(np.abs(ltr_h).max()), omega_d=omega_d, extra=extra)
+                                ltr_pred=float(_max(np.abs(ltr_h))), omega_d=omega_d, extra=extra)
 
         # Upper MPC (Section 3.5).
         weights = mode_weights(weight_mode, ltr_now, w_beta=cfg.w_beta, w_yaw_rate=cfg.w_yaw_rate, w_fx=cfg.w_fx_si,
@@ -556,7 +557,7 @@ class Controller:
         extra.update(iterations=res.iterations, qp_status=res.status, slack=res.slack,
                      weights=self._weights.as_tuple(), fx_mpc=tuple(u0.tolist()))
         return self._finish(state, alloc, mode, _STATUS[res.status], dm, limits, t0, yi=yi_now, ri=ri_now,
-                            ltr_pred=float(np.abs(res.ltr_pred).max()), omega_d=omega_d, extra=extra)
+                            ltr_pred=float(_max(np.abs(res.ltr_pred))), omega_d=omega_d, extra=extra)
 
     def _ltr_now(self, state: VehicleState) -> float:
         """The LTR in W_LTR (Section 3.4): eq. 11, or the load transfer with the roll-axis and

@@ -234,5 +234,5 @@ class DelayCompensator:
         maps = cached[2].get(n)
         if maps is None:
             blocks = m_blocks.reshape(-1, 5, 4)[:n][::-1]  # Ad^(n-1-i) Bd for i = 0..n-1
-            maps = cached[2][n] = (pw[n], blocks.transpose(1, 0, 2).reshape(5, 4 * n), pw[:n].sum(axis=0))
+            maps = cached[2][n] = (pw[n], blocks.transpose(1, 0, 2).reshape(5, 4 * n), np.add.reduce(pw[:n], axis=0))
         return maps

@@ -535,7 +535,7 @@ class _QPBase:
         status = _OSQP_OK.get(status_val)
         if status is None:
             return None, str(name), iters
-        if x is None or not np.isfinite(x).all():
+        if x is None or not np.logical_and.reduce(np.isfinite(x)):  # = .all(), without its Python layer
             return None, "non_finite_solution", iters
         return np.array(x, dtype=float), status, iters
 

@@ -105,9 +105,17 @@ class LockstepMaster:
         observer.skip_ids = frozenset(self._ack_ids)
         self.tx_frames = 0
         self.step = -1
+        self._time_memo = (None, 0.0)  # (k, t_k) of the last `time_of`
 
     def time_of(self, k: int) -> float:
-        return round(k * self.tick, 9)
+        """t_k = k * tick, rounded to the ns (the last one kept: SYNC, the collection and the
+        floods of a step ask for the same k)."""
+        memo = self._time_memo
+        if memo[0] == k:
+            return memo[1]
+        t = round(k * self.tick, 9)
+        self._time_memo = (k, t)
+        return t
 
     def send_sync(self, k: int) -> None:
         self.step = k
@@ -136,6 +144,8 @@ class LockstepMaster:
         queued = getattr(self.bus, "pending", None)  # a `local` bus's receive queue (hil.buses.localbus)
         observe = self.observer.observe
         ack_ids = self._ack_ids
+        # STEP_DONE(k)'s payload (`yric.ack_step(data) == k` as one comparison of the bytes)
+        done = yric.ack_frame_data(k) if 0 <= k <= yric.END_STEP else None
         while pending:
             # what is queued already (in one process: everything), no clock read
             if queued is not None:
@@ -153,7 +163,7 @@ class LockstepMaster:
                 continue
             observe(msg, t)
             node = ack_ids.get(msg.arbitration_id)
-            if node is not None and node in pending and yric.ack_step(msg.data) == k:
+            if node is not None and node in pending and msg.data == done:
                 pending.discard(node)
 
     def drain(self, stamp: float | None) -> None:

@@ -57,6 +57,7 @@ class Node:
     # The last SYNC payload parsed and what it gave, (payload bytes, (k, t) or None): every node
     # of a process reads the same SYNC (a pure function of the bytes, as MessageSpec.check_memo)
     _sync_memo: tuple = (None, None)
+    _ack_memo: tuple = (None, b"")  # (k, STEP_DONE(k) payload): `acknowledge`
 
     def __init__(self, bus: can.BusABC, tick: float, *, lockstep: bool = True, protocol: Protocol | None = None,
                  stale_multiple: float = 5.0, max_consecutive_errors: int = 5) -> None:
@@ -245,7 +246,10 @@ class Node:
         # third of the constructor): timestamp, id, extended, remote, error, channel, dlc, data,
         # is_fd, is_rx, bitrate_switch
         fd, brs = self._ack_fd
-        msg = can.Message(self.now, self._ack_id, False, False, False, None, None, yric.ack_frame_data(k), fd, True, brs)
+        memo = Node._ack_memo  # STEP_DONE(k)'s payload, as the node before this one made it
+        if memo[0] != k:
+            memo = Node._ack_memo = (k, yric.ack_frame_data(k))
+        msg = can.Message(self.now, self._ack_id, False, False, False, None, None, memo[1], fd, True, brs)
         try:  # `_transmit` inline, as in `send`
             self.bus.send(msg)
             self.stats.tx_frames += 1

@@ -52,7 +52,7 @@ def ack_frame_data(step: int) -> bytes:
 
 def ack_step(data: bytes) -> int | None:
     """StepCounter of a STEP_DONE frame (DBC: 0|32@1+, the whole 4-byte payload), None if malformed."""
-    return int.from_bytes(data[:4], "little") if len(data) == 4 else None
+    return int.from_bytes(data, "little") if len(data) == 4 else None
 
 
 # -- inverters ---------------------------------------------------------------------------------
