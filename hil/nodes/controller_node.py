@@ -178,9 +178,17 @@ class ControllerNode(Node):
 
     def feedback_valid(self) -> list[bool]:
         """Per wheel: every feedback message of the wheel received, fresh and not invalidated."""
-        rx = self.inverters.receiver
+        is_valid = self.inverters.receiver.is_valid
         now = self.now
-        return [all(rx.is_valid(m, now) for m in msgs) for msgs in self._fb_msgs]
+        out = []
+        for msgs in self._fb_msgs:  # all(...) per wheel, as loops: asked every step
+            ok = True
+            for m in msgs:
+                if not is_valid(m, now):
+                    ok = False
+                    break
+            out.append(ok)
+        return out
 
     def _wheel_available(self) -> tuple[bool, bool, bool, bool]:
         valid = self.feedback_valid()
@@ -188,16 +196,17 @@ class ControllerNode(Node):
         return tuple(valid[i] and fb[i].state == "ENABLED" and fb[i].faults == 0 for i in range(4))
 
     def _state(self) -> VehicleState | None:
-        if not all(self.receiver.is_valid(n, self.now) for n in self._needs):
-            return None
+        now = self.now
+        is_valid = self.receiver.is_valid
+        for n in self._needs:
+            if not is_valid(n, now):
+                return None
         inp = self.inputs
         ws = []
-        rx = self.inverters.receiver
+        is_valid = self.inverters.receiver.is_valid
+        feedback = self.feedback
         for i, name in enumerate(self._speed_msgs):
-            if rx.is_valid(name, self.now):
-                ws.append(self.feedback[i].speed)
-            else:
-                ws.append(inp.wheel_speed[i])
+            ws.append(feedback[i].speed if is_valid(name, now) else inp.wheel_speed[i])
         if self.estimator is not None:
             return self._estimated_state(inp, tuple(ws))
         return VehicleState(

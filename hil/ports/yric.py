@@ -188,22 +188,25 @@ def controller_signals(out: ControlOutput, step_time_s: float) -> dict[str, dict
 # -- recording a run from the bus -----------------------------------------------------------------
 _STATUS_WHEEL = {n: i for i, n in enumerate(STATUS)}
 _CMD_WHEEL = {n: i for i, n in enumerate(CMD)}
+_ZEROS = (0.0,) * 4
 
 
 def record_frame(sampler, name: str, s: dict) -> None:
     """Fold a decoded frame into a `hil.logs.record.Sampler` (series names of `hil.logs.record`)."""
     i = _STATUS_WHEEL.get(name)  # the eight per-wheel frames first: most of the traffic
     if i is not None:
-        act = list(sampler.latest.get("torque_act", (0.0,) * 4))
-        spd = list(sampler.latest.get("motor_speed", (0.0,) * 4))
+        latest = sampler.latest  # (`Sampler.update` written out: these come with every step)
+        act = list(latest.get("torque_act", _ZEROS))
+        spd = list(latest.get("motor_speed", _ZEROS))
         act[i], spd[i] = s["TorqueAct"], s["MotorSpeed"]
-        sampler.update(torque_act=tuple(act), motor_speed=tuple(spd))
+        latest["torque_act"], latest["motor_speed"] = tuple(act), tuple(spd)
         return
     i = _CMD_WHEEL.get(name)
     if i is not None:
-        cmd = list(sampler.latest.get("torque_cmd", (0.0,) * 4))
+        latest = sampler.latest
+        cmd = list(latest.get("torque_cmd", _ZEROS))
         cmd[i] = s["TorqueReq"]
-        sampler.update(torque_cmd=tuple(cmd))
+        latest["torque_cmd"] = tuple(cmd)
         return
     if name == "VEH_IMU":
         # with modelled sensors (SIM_TRUTH_MOTION on the bus) the series stay the exact ones and
