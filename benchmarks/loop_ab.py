@@ -11,8 +11,8 @@ on sys.path, as `benchmarks/codec_instructions.py` does), and the trees take tur
 repeat, so a busy spell of a shared machine hits both. Times are CPU times, never wall time:
 per run, the child's own `time.process_time()` over the run (`hil.loop.runner.run`; start-up
 excluded) and `resource.getrusage(RUSAGE_CHILDREN)` of the whole child (imports and DBC parsing
-included);
-per controller step, `time.thread_time_ns`. The table gives the median over the repeats (and
+included; each tree's packages are byte-compiled first, as an installed package is); per
+controller step, `time.thread_time_ns`. The table gives the median over the repeats (and
 the range). `--instructions` adds the closed loop's instructions per 2 ms step by valgrind
 callgrind (a count, not a time: load does not enter): the run at D (`--instructions-duration`)
 and at 0.1 s, the difference over the steps between.
@@ -117,6 +117,18 @@ def _child(tree: str, mode: str, arg: str, valgrind: bool = False) -> tuple[dict
     return (json.loads(lines[-1]) if lines else {}), cpu, instr
 
 
+def _byte_compile(tree: str) -> None:
+    """Write the tree's packages' .pyc files first, as an installed package has them: where
+    PYTHONDONTWRITEBYTECODE is set (this machine sets it) a module changed since its last .pyc
+    would otherwise be compiled again in every child, a start-up cost of the checkout's history,
+    not of its code."""
+    import compileall
+
+    for pkg in ("hil", "controller", "sim_ecu", "dbc"):
+        if (Path(tree) / pkg).is_dir():
+            compileall.compile_dir(str(Path(tree) / pkg), quiet=2)
+
+
 def _pct(sorted_vals, q):
     if not sorted_vals:
         return float("nan")
@@ -208,6 +220,8 @@ def main() -> None:
     os.environ["LOOP_AB_STATE"] = args.state  # read by every workload child
     dur = "-" if args.duration is None else repr(args.duration)
     results: dict = {t: {"loop": [], "fd": [], "controller": []} for t in trees}
+    for t in trees:
+        _byte_compile(t)
     if "controller" not in args.skip and not STATES.exists():
         print(f"recording the controller's states with {trees[0]} ...", flush=True)
         _child(trees[0], "states", str(STATES))
