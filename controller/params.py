@@ -8,6 +8,7 @@ Wheel order everywhere in this project: FL, FR, RL, RR (index 0..3).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import asdict, dataclass, field, replace
@@ -40,11 +41,13 @@ class VehicleParams:
     # overall steering ratio (the sim_ecu README section states the source).
     steering_ratio: float = 16.0
 
-    @property
+    # The two derived constants are made once per instance (the instance is frozen; eq. 16's
+    # reference asks for both at every controller step).
+    @functools.cached_property
     def l(self) -> float:  # noqa: E743  (wheelbase, the paper's l)
         return self.a + self.b
 
-    @property
+    @functools.cached_property
     def stability_factor(self) -> float:
         """K = m/l^2 * (a/kr - b/kf), s^2/m^2 (eq. 16; 1.56e-3 with Table 1)."""
         return self.m / self.l**2 * (self.a / self.kr - self.b / self.kf)

@@ -50,10 +50,12 @@ def yaw_rate_reference_series(rec: RunRecord, params: Params) -> np.ndarray:
     """omega_d (eq. 16) at every sample; zero below 1 m/s where eq. 16's cap is undefined."""
     veh = params.vehicle
     out = np.zeros(len(rec))
-    for i, (vx, dsw, mu) in enumerate(zip(rec["vx"], rec["delta_sw"], rec["mu"])):
-        if not (np.isfinite(vx) and np.isfinite(dsw) and np.isfinite(mu)) or vx < 1.0:
+    isfinite = math.isfinite
+    # as Python floats (the same values), without numpy's per-scalar calls
+    for i, (vx, dsw, mu) in enumerate(zip(rec["vx"].tolist(), rec["delta_sw"].tolist(), rec["mu"].tolist())):
+        if not (isfinite(vx) and isfinite(dsw) and isfinite(mu)) or vx < 1.0:
             continue
-        out[i] = yaw_rate_reference(float(vx), float(dsw) / veh.steering_ratio, float(mu), veh)
+        out[i] = yaw_rate_reference(vx, dsw / veh.steering_ratio, mu, veh)
     return out
 
 
