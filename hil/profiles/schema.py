@@ -474,7 +474,7 @@ def _layout(db) -> frozenset:
 
 
 _OURS: dict = {}  # shipped DBC name -> its layout, each loaded only when a comparison needs it
-_LAYOUTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # database -> its layout
+_LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # database -> its layout
 
 
 def _layout_of(db) -> frozenset:
