@@ -15,7 +15,10 @@ included; each tree's packages are byte-compiled first, as an installed package 
 controller step, `time.thread_time_ns`. The table gives the median over the repeats (and
 the range). `--instructions` adds the closed loop's instructions per 2 ms step by valgrind
 callgrind (a count, not a time: load does not enter): the run at D (`--instructions-duration`)
-and at 0.1 s, the difference over the steps between.
+and at 0.1 s, the difference over the steps between. The default D = 0.6 s counts the straight
+run-in before the lane change, where the controller solves no QP (no control needed): the frame
+path, the plant and the prediction; D = 8.1 counts the whole run, the QP's steps included (about
+ten minutes on two cores).
 
 The controller's states are recorded once (by the first tree, 8099 steps at 1 ms, as
 `hil perf`) and pickled in the temporary directory (`yric-loop-ab-states.pkl`; delete it to
@@ -208,7 +211,8 @@ def main() -> None:
                     help="leave a measurement out")
     ap.add_argument("--instructions", action="store_true", help="also count instructions per 2 ms step (valgrind)")
     ap.add_argument("--instructions-duration", type=float, default=0.6, metavar="S",
-                    help="the instruction count's longer run, s (default 0.6; the difference to 0.1 s is taken)")
+                    help="the instruction count's longer run, s (default 0.6: the run-in, no QP solved yet; 8.1: "
+                         "the whole run; the difference to 0.1 s is taken)")
     ap.add_argument("--json", metavar="FILE", help="write every figure as JSON (after every repeat too)")
     ap.add_argument("--report", metavar="FILE", help="print the table of a JSON file written by --json, and stop")
     args = ap.parse_args()
