@@ -152,7 +152,10 @@ def _controller_stats(d: dict) -> dict:
 
 
 def _report(trees: list, results: dict, repeats: int, skip=()) -> None:
-    """The side-by-side table (medians over the repeats, ranges, ratio last/first)."""
+    """The side-by-side table: medians over the repeats and their ranges; with two trees or more,
+    the ratio last/first of the medians, the median of the repeats' own ratios (the two trees of a
+    repeat run back to back, so a slow spell of the machine that lasts longer than a pair moves
+    both) and the ratio of the minima."""
     names = [Path(t).name for t in trees]
 
     def med(t, mode, key):
@@ -162,7 +165,7 @@ def _report(trees: list, results: dict, repeats: int, skip=()) -> None:
     w = max(14, *(len(n) + 2 for n in names))
     print()
     print(f"{'median of ' + str(repeats) + ' (range)':<44}" + "".join(f"{n:>{w + 16}}" for n in names)
-          + ("   ratio last/first" if len(trees) > 1 else ""))
+          + ("   ratio last/first: medians, pairs, minima" if len(trees) > 1 else ""))
     rows = [("loop", "cpu per sim s", "2 ms loop: CPU s per simulated s"),
             ("loop", "child cpu per sim s", "  same, whole process (start-up included)"),
             ("loop", "realtime factor (cpu)", "  real-time factor on CPU time"),
@@ -181,7 +184,10 @@ def _report(trees: list, results: dict, repeats: int, skip=()) -> None:
         cells = [med(t, mode, key) for t in trees]
         line = f"{label:<44}" + "".join(f"{m:>{w}.4f} ({lo:.3f}-{hi:.3f})" for m, lo, hi in cells)
         if len(trees) > 1:
-            line += f"   {cells[-1][0] / cells[0][0]:.3f}"
+            first = [r[key] for r in results[trees[0]][mode]]
+            last = [r[key] for r in results[trees[-1]][mode]]
+            pairs = statistics.median(b / a for a, b in zip(first, last))
+            line += f"   {cells[-1][0] / cells[0][0]:.3f}  {pairs:.3f}  {cells[-1][1] / cells[0][1]:.3f}"
         print(line)
     if all(results[t]["controller"] for t in trees):
         hashes = [{r["torque_hash"] for r in results[t]["controller"]} for t in trees]
