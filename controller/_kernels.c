@@ -120,6 +120,17 @@ static int get_number(PyObject *o, double *out)
     return 1;
 }
 
+/* A tuple of exactly four numbers (`get_number` each) as doubles; 0 for anything else. */
+static int get_quad(PyObject *t, double out[4])
+{
+    if (!PyTuple_CheckExact(t) || PyTuple_GET_SIZE(t) != 4)
+        return 0;
+    for (int i = 0; i < 4; i++)
+        if (!get_number(PyTuple_GET_ITEM(t, i), &out[i]))
+            return 0;
+    return 1;
+}
+
 static PyObject *float_tuple4(const double *v)
 {
     return Py_BuildValue("(dddd)", v[0], v[1], v[2], v[3]);
@@ -819,15 +830,8 @@ static PyObject *wheel_force_limits(PyObject *module, PyObject *const *args, Py_
     if (!get_float(args[1], &mu) || !get_float(args[4], &peak_speed) || !get_float(args[5], &peak_torque)
         || !get_float(args[6], &peak_power) || !get_float(args[7], &rw) || rw == 0.0)
         Py_RETURN_NONE;
-    PyObject *quads[2] = {args[0], args[2]};
-    double *dst[2] = {fz, ws};
-    for (int q = 0; q < 2; q++) {
-        if (!PyTuple_CheckExact(quads[q]) || PyTuple_GET_SIZE(quads[q]) != 4)
-            Py_RETURN_NONE;
-        for (int i = 0; i < 4; i++)
-            if (!get_number(PyTuple_GET_ITEM(quads[q], i), &dst[q][i]))
-                Py_RETURN_NONE;
-    }
+    if (!get_quad(args[0], fz) || !get_quad(args[2], ws))
+        Py_RETURN_NONE;
     if (args[3] != Py_None) {
         if (!PyTuple_CheckExact(args[3]) || PyTuple_GET_SIZE(args[3]) != 4)
             Py_RETURN_NONE;
@@ -928,15 +932,8 @@ static PyObject *allocate(PyObject *module, PyObject *const *args, Py_ssize_t na
     if (!get_float(args[0], &fd) || !get_float(args[1], &dm) || !get_float(args[2], &delta_f)
         || !get_float(args[4], &mu) || !get_float(args[6], &bs) || !PyBool_Check(args[7]))
         Py_RETURN_NONE;
-    PyObject *quads[2] = {args[3], args[5]};
-    double *dst[2] = {fz, h};
-    for (int q = 0; q < 2; q++) {
-        if (!PyTuple_CheckExact(quads[q]) || PyTuple_GET_SIZE(quads[q]) != 4)
-            Py_RETURN_NONE;
-        for (int i = 0; i < 4; i++)
-            if (!get_number(PyTuple_GET_ITEM(quads[q], i), &dst[q][i]))
-                Py_RETURN_NONE;
-    }
+    if (!get_quad(args[3], fz) || !get_quad(args[5], h))
+        Py_RETURN_NONE;
     if (bs == 0.0 || !isfinite(delta_f)) /* Python's division by zero, math.cos(inf)'s error */
         Py_RETURN_NONE;
     double c = cos(delta_f);
