@@ -144,7 +144,7 @@ class LockstepMaster:
         queued = getattr(self.bus, "pending", None)  # a `local` bus's receive queue (hil.buses.localbus)
         observe = self.observer.observe
         ack_ids = self._ack_ids
-        # STEP_DONE(k)'s payload (`yric.ack_step(data) == k` as one comparison of the bytes)
+        # STEP_DONE(k)'s payload (DBC: StepCounter 0|32@1+, the whole 4 bytes): compared as bytes
         done = yric.ack_frame_data(k) if 0 <= k <= yric.END_STEP else None
         while pending:
             # what is queued already (in one process: everything), no clock read

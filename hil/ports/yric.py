@@ -50,11 +50,6 @@ def ack_frame_data(step: int) -> bytes:
     return (step & 0xFFFFFFFF).to_bytes(4, "little")
 
 
-def ack_step(data: bytes) -> int | None:
-    """StepCounter of a STEP_DONE frame (DBC: 0|32@1+, the whole 4-byte payload), None if malformed."""
-    return int.from_bytes(data, "little") if len(data) == 4 else None
-
-
 # -- inverters ---------------------------------------------------------------------------------
 WHEEL_SPEEDS = "VEH_WHEEL_SPEEDS"
 _WHEEL_SPEED_SIGNALS = ("WheelSpeedFL", "WheelSpeedFR", "WheelSpeedRL", "WheelSpeedRR")
